@@ -1,0 +1,18 @@
+"""Command line: ``python -m ctcr_planner VERB ...``. Each verb registers from its own module."""
+
+import argparse
+import sys
+
+from ctcr_planner.model.cli import add_fk_parser
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m ctcr_planner")
+    sub = parser.add_subparsers(dest="verb", required=True)
+    add_fk_parser(sub)
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,12 @@
+"""CTCR equilibrium model of the paper's section 2 (eqs. 2-7) and the FTL curve (13)-(14).
+
+No ROS here. ``load_robot`` reads a robot YAML (SI units), ``KinematicsModel`` builds the
+discretised BVP residual and the forward kinematics, ``FollowTheLeaderCurve`` the reference curve.
+"""
+
+from .ftl import FollowTheLeaderCurve
+from .kinematics import Backbone, KinematicsError, KinematicsModel
+from .robot import Robot, Tube, load_robot
+
+__all__ = ["Tube", "Robot", "load_robot", "KinematicsModel", "Backbone", "KinematicsError",
+           "FollowTheLeaderCurve"]

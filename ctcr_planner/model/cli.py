@@ -1,0 +1,66 @@
+"""The ``fk`` verb: ``python -m ctcr_planner fk CONFIGS.json [--robot ROBOT.yaml]``.
+
+CONFIGS.json is a JSON list of {"L": [...] (m), "theta": [...] (rad)}. Prints a JSON list with,
+per configuration, tip_position, tip_quaternion (q1..q4, q4 scalar), tip_tangent (d3) and
+backbone {s, r} at the discretisation samples. Errors: message on stderr, exit status 1.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+DEFAULT_ROBOT = Path(__file__).resolve().parents[2] / "config" / "robots" / "table1.yaml"
+
+
+def add_fk_parser(subparsers) -> None:
+    """Register the ``fk`` subcommand on an argparse subparsers object."""
+    p = subparsers.add_parser("fk", help="forward kinematics of configurations from a JSON file")
+    p.add_argument("configs", help='JSON list of {"L": [...], "theta": [...]} (SI units)')
+    p.add_argument("--robot", default=str(DEFAULT_ROBOT), help="robot YAML (default: Table 1)")
+    p.set_defaults(func=run_fk)
+
+
+def _read_configs(path: str, n_tubes: int) -> list[np.ndarray]:
+    data = json.loads(Path(path).read_text())
+    if not isinstance(data, list):
+        raise ValueError(f"{path}: expected a JSON list of configurations")
+    ys = []
+    for i, c in enumerate(data):
+        try:
+            L, th = np.asarray(c["L"], dtype=float), np.asarray(c["theta"], dtype=float)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"{path}: configuration {i} needs numeric 'L' and 'theta'") from exc
+        if L.shape != (n_tubes,) or th.shape != (n_tubes,):
+            raise ValueError(f"{path}: configuration {i} needs {n_tubes} values in L and theta")
+        ys.append(np.concatenate([L, th]))
+    return ys
+
+
+def run_fk(args) -> int:
+    """Solve every configuration and print the JSON result; returns the exit status."""
+    from . import KinematicsError, KinematicsModel, load_robot
+
+    try:
+        robot = load_robot(args.robot)
+        ys = _read_configs(args.configs, robot.n_tubes)
+        model = KinematicsModel(robot)
+        out = []
+        for i, y in enumerate(ys):
+            try:
+                b = model.solve(y)
+            except KinematicsError as exc:
+                raise KinematicsError(f"configuration {i}: {exc}") from exc
+            out.append({"tip_position": b.tip_position.tolist(),
+                        "tip_quaternion": b.tip_quaternion.tolist(),
+                        "tip_tangent": b.tip_tangent.tolist(),
+                        "backbone": {"s": b.s.tolist(), "r": b.r.tolist()}})
+    except (OSError, ValueError, KinematicsError) as exc:
+        print(f"ctcr_planner fk: error: {exc}", file=sys.stderr)
+        return 1
+    json.dump(out, sys.stdout)
+    sys.stdout.write("\n")
+    return 0

@@ -1,0 +1,239 @@
+"""Discretised BVP (6)-(7) in CasADi: residual for the NLP, and forward kinematics by Newton.
+
+Discretisation: multiple shooting with fixed-step RK4 in normalised arclength. Segment S_k
+(k tubes, length L_k) is mapped to sigma in [0, 1] with d/dsigma = L_k f_k(x), so L_k is a smooth
+variable and L_k = 0 is exact (the segment's map is the identity). Each segment has
+``intervals_per_segment`` shooting intervals, each integrated by ``substeps`` RK4 steps.
+Segments are ordered from the base: S_N, S_{N-1}, ..., S_1 (tip); shooting nodes sit on every
+segment boundary, so the coefficient jumps of (4) never fall inside an RK4 step (section 2).
+
+Unknowns: X (nx x n_nodes), node 0 at s = 0, node n_nodes-1 at the tip s = l_1,
+n_nodes = N * intervals_per_segment + 1. Residual g (nx * n_nodes entries)::
+
+    g = [ x_0[:7+N-1] - (r(0), q(0), alpha(0))       base conditions (7), notes item 1
+          x_{j+1} - Phi_j(x_j),  j = 0..n_nodes-2      continuity of r, q, alpha, beta
+          beta(l_1) ]                                  natural conditions beta_i(l_i) = 0
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from . import equations as eq
+from .robot import Robot
+
+
+class KinematicsError(RuntimeError):
+    """The forward-kinematics BVP could not be solved (non-finite input or no convergence)."""
+
+
+@dataclass
+class Backbone:
+    """Equilibrium backbone at the dense samples (every RK4 sub-step, segment ends included).
+
+    s (n,) [m]; r (n, 3) [m]; q (n, 4) (q4 scalar); alpha, beta (n, N-1) [rad], [N m];
+    segment_ends (N+1,) arclengths 0, L_N, L_N + L_{N-1}, ..., l_1; tip pose at s = l_1;
+    X (nx, n_nodes) the shooting nodes (warm start), y the controls.
+    """
+
+    s: np.ndarray
+    r: np.ndarray
+    q: np.ndarray
+    alpha: np.ndarray
+    beta: np.ndarray
+    segment_ends: np.ndarray
+    tip_position: np.ndarray
+    tip_quaternion: np.ndarray
+    tip_tangent: np.ndarray
+    X: np.ndarray
+    y: np.ndarray
+
+
+class KinematicsModel:
+    """CasADi model of the BVP (6)-(7) for one robot; builds its Functions once.
+
+    Options: ``intervals_per_segment`` shooting intervals per segment, ``substeps`` RK4 steps per
+    interval, ``tol`` Newton tolerance on the max-norm of the residual, ``max_iter`` Newton steps.
+    """
+
+    def __init__(self, robot: Robot, intervals_per_segment: int = 2, substeps: int = 4,
+                 tol: float = 1e-12, max_iter: int = 25):
+        if intervals_per_segment < 1 or substeps < 1:
+            raise ValueError("intervals_per_segment and substeps must be >= 1")
+        self.robot = robot
+        self.n_tubes = n = robot.n_tubes
+        self.intervals_per_segment = intervals_per_segment
+        self.substeps = substeps
+        self.nx = eq.state_size(n)
+        self.n_nodes = n * intervals_per_segment + 1
+        self.n_samples = n * intervals_per_segment * substeps + 1
+        self.params = robot.params()
+        self.tol = tol
+        self.max_iter = max_iter
+        self._intervals = [self._interval_function(k) for k in range(1, n + 1)]
+
+        X = ca.SX.sym("X", self.nx, self.n_nodes)
+        y = ca.SX.sym("y", 2 * n)
+        p = ca.SX.sym("p", self.params.size)
+        self.residual = ca.Function("bvp_residual", [X, y, p], [self._residual_expr(X, y, p)],
+                                    ["X", "y", "p"], ["g"])
+        self._numeric_setup(X, y)
+
+    # ---- symbolic building blocks -------------------------------------------------------------
+
+    def _interval_function(self, k: int) -> ca.Function:
+        """RK4 over one shooting interval of segment S_k: (x, L_k, p) -> states after each of
+        the ``substeps`` steps (nx x substeps), step h = L_k / (intervals_per_segment * substeps)."""
+        x = ca.SX.sym("x", self.nx)
+        L = ca.SX.sym("L")
+        p = ca.SX.sym("p", self.params.size)
+        h = L / (self.intervals_per_segment * self.substeps)
+
+        def f(z):
+            return eq.rhs(z, p, self.n_tubes, k)
+
+        states, z = [], x
+        for _ in range(self.substeps):
+            k1 = f(z)
+            k2 = f(z + h / 2 * k1)
+            k3 = f(z + h / 2 * k2)
+            k4 = f(z + h * k3)
+            z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            states.append(z)
+        return ca.Function(f"rk4_interval_S{k}", [x, L, p], [ca.horzcat(*states)])
+
+    def _intervals_along(self, y):
+        """(k, L_k) for each shooting interval from the base to the tip."""
+        n, m = self.n_tubes, self.intervals_per_segment
+        return [(k, y[k - 1]) for k in range(n, 0, -1) for _ in range(m)]
+
+    def _residual_expr(self, X, y, p):
+        n = self.n_tubes
+        base = eq.base_conditions(y, n)
+        g = [X[:base.shape[0], 0] - base]
+        for j, (k, L) in enumerate(self._intervals_along(y)):
+            g.append(X[:, j + 1] - self._intervals[k - 1](X[:, j], L, p)[:, -1])
+        g.append(X[7 + (n - 1):, -1])
+        return ca.vertcat(*g)
+
+    def backbone_expressions(self, X, y, p=None) -> dict:
+        """Backbone as CasADi expressions of the nodes X and controls y (MX or SX).
+
+        Keys: 's' (1 x n_samples), 'r' (3 x n_samples), 'q' (4 x n_samples), 'alpha', 'beta'
+        ((N-1) x n_samples), 'tip_position' (3), 'tip_quaternion' (4), 'tip_tangent' (3, d3 of
+        eq. 2c at the tip), 'segment_ends' (1 x (N+1)). Samples: node 0 and every RK4 sub-step.
+        Tip quantities are read from the last node, so they are linear in X (except d3).
+        """
+        p = self.params if p is None else p
+        n = self.n_tubes
+        states = [X[:, 0]] + [self._intervals[k - 1](X[:, j], L, p)
+                              for j, (k, L) in enumerate(self._intervals_along(y))]
+        S = ca.horzcat(*states)
+        q_tip = X[3:7, -1]
+        return {
+            "s": self._sample_arclengths(y),
+            "r": S[0:3, :],
+            "q": S[3:7, :],
+            "alpha": S[7:7 + n - 1, :],
+            "beta": S[7 + n - 1:, :],
+            "tip_position": X[0:3, -1],
+            "tip_quaternion": q_tip,
+            "tip_tangent": eq.directors(q_tip)[2],
+            "segment_ends": self._segment_ends(y),
+        }
+
+    def _segment_ends(self, y):
+        """Arclengths 0, L_N, L_N + L_{N-1}, ..., l_1 of the segment boundaries (row vector)."""
+        ends = [0]
+        for k in range(self.n_tubes, 0, -1):
+            ends.append(ends[-1] + y[k - 1])
+        return ca.horzcat(*ends)
+
+    def _sample_arclengths(self, y):
+        """Arclength of every sample (node 0 and each RK4 sub-step), row vector."""
+        steps = self.intervals_per_segment * self.substeps
+        s = [0]
+        for k in range(self.n_tubes, 0, -1):
+            s += [s[-1] + y[k - 1] * (i + 1) / steps for i in range(steps)]
+            s[-1] = s[-steps - 1] + y[k - 1]
+        return ca.horzcat(*s)
+
+    # ---- numeric functions ---------------------------------------------------------------------
+
+    def _numeric_setup(self, X, y):
+        """Expanded SX Functions with p fixed: Newton rootfinder, initial guess, backbone, Jacobians."""
+        p = self.params
+        g = self._residual_expr(X, y, p)
+        Xv = ca.vec(X)
+        G = ca.Function("fk_residual", [Xv, y], [ca.substitute(g, X, ca.reshape(Xv, X.shape))])
+        self._g = G
+        self._rootfinder = ca.rootfinder("fk", "newton", G, {
+            "abstol": self.tol, "abstolStep": self.tol, "max_iter": self.max_iter,
+            "error_on_fail": False, "print_iteration": False, "linear_solver": "csparse"})
+        self._guess = ca.Function("fk_guess", [y], [self._guess_expr(y, p)])
+        bb = self.backbone_expressions(X, y, p)
+        keys = ["s", "r", "q", "alpha", "beta", "segment_ends", "tip_tangent"]
+        self._backbone_keys = keys
+        self._backbone = ca.Function("fk_backbone", [X, y], [bb[k_] for k_ in keys])
+        self._jacobians = ca.Function("fk_jac", [X, y], [ca.jacobian(g, Xv), ca.jacobian(g, y)])
+
+    def _guess_expr(self, y, p):
+        """Nodes of the untwisted forward sweep: x(0) from (7) with beta(0) = 0, integrated."""
+        n = self.n_tubes
+        x = ca.vertcat(eq.base_conditions(y, n), ca.SX.zeros(n - 1))
+        nodes = [x]
+        for k, L in self._intervals_along(y):
+            x = self._intervals[k - 1](x, L, p)[:, -1]
+            nodes.append(x)
+        return ca.horzcat(*nodes)
+
+    def _check_controls(self, y) -> np.ndarray:
+        y = np.asarray(y, dtype=float).ravel()
+        if y.size != 2 * self.n_tubes:
+            raise KinematicsError(f"y must have 2N = {2 * self.n_tubes} entries, got {y.size}")
+        if not np.all(np.isfinite(y)):
+            raise KinematicsError(f"non-finite controls y = {y}")
+        if np.any(y[:self.n_tubes] < 0):
+            raise KinematicsError(f"negative segment lengths L = {y[:self.n_tubes]}")
+        return y
+
+    def initial_guess(self, y) -> np.ndarray:
+        """Numeric X0 (nx x n_nodes): the forward sweep with beta(0) = 0 (exact if planar)."""
+        return np.array(self._guess(self._check_controls(y)))
+
+    def solve(self, y, X0=None) -> Backbone:
+        """Forward kinematics y -> Backbone by Newton's method on the residual (exact sparse
+        Jacobian). Raises KinematicsError on bad input or if Newton does not converge."""
+        y = self._check_controls(y)
+        X0 = self.initial_guess(y) if X0 is None else np.asarray(X0, dtype=float)
+        if X0.shape != (self.nx, self.n_nodes) or not np.all(np.isfinite(X0)):
+            raise KinematicsError(f"X0 must be finite with shape {(self.nx, self.n_nodes)}")
+        Xv = np.array(self._rootfinder(X0.ravel(order="F"), y)).ravel()
+        res = np.abs(np.array(self._g(Xv, y))).max() if np.all(np.isfinite(Xv)) else np.inf
+        if not res <= 1e3 * self.tol:
+            raise KinematicsError(
+                f"forward kinematics did not converge for y = {y.tolist()} (residual {res:.3g} "
+                f"after at most {self.max_iter} Newton steps); the configuration may be close to "
+                "an elastic instability (snapping) or the initial guess too far")
+        X = Xv.reshape((self.nx, self.n_nodes), order="F")
+        return self._make_backbone(X, y)
+
+    def _make_backbone(self, X, y) -> Backbone:
+        out = dict(zip(self._backbone_keys, (np.array(v) for v in self._backbone(X, y))))
+        return Backbone(s=out["s"].ravel(), r=out["r"].T, q=out["q"].T, alpha=out["alpha"].T,
+                        beta=out["beta"].T, segment_ends=out["segment_ends"].ravel(),
+                        tip_position=X[0:3, -1].copy(), tip_quaternion=X[3:7, -1].copy(),
+                        tip_tangent=out["tip_tangent"].ravel(), X=X, y=y)
+
+    def tip_jacobian(self, y, X=None) -> np.ndarray:
+        """d tip_position / d y (3 x 2N) by the implicit function theorem on the residual:
+        dX/dy = -(dg/dX)^{-1} dg/dy, with both Jacobians from CasADi AD."""
+        y = self._check_controls(y)
+        X = self.solve(y).X if X is None else np.asarray(X, dtype=float)
+        gX, gy = (np.array(ca.DM(J)) for J in self._jacobians(X, y))
+        dX = -np.linalg.solve(gX, gy)
+        last = (self.n_nodes - 1) * self.nx
+        return dX[last:last + 3, :]

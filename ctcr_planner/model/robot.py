@@ -1,0 +1,87 @@
+"""Tube and robot description (paper section 2, Table 1), read from YAML in SI units.
+
+YAML layout (SI: N m^2, 1/m, m; tube 1 innermost and longest first)::
+
+    name: table1
+    tubes:
+      - {K11: 1.0e-2, K33: 7.6923076923076923e-3, precurvature: [5.0, 0.0, 0.0], max_length: 0.33}
+      - ...
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+
+@dataclass(frozen=True)
+class Tube:
+    """One tube: stiffness K = diag(K11, K11, K33) [N m^2], precurvature u_hat [1/m], max length [m]."""
+
+    K11: float
+    K33: float
+    precurvature: tuple[float, float, float]
+    max_length: float
+
+    def __post_init__(self):
+        if not (self.K11 > 0 and self.K33 > 0 and self.max_length > 0):
+            raise ValueError(f"tube needs K11, K33, max_length > 0, got {self}")
+        if len(self.precurvature) != 3 or not np.all(np.isfinite(self.precurvature)):
+            raise ValueError(f"precurvature must be 3 finite numbers, got {self.precurvature}")
+
+
+@dataclass(frozen=True)
+class Robot:
+    """N concentric tubes, ``tubes[0]`` is tube 1 (innermost, longest)."""
+
+    tubes: tuple[Tube, ...]
+    name: str = ""
+
+    def __post_init__(self):
+        if len(self.tubes) < 1:
+            raise ValueError("a robot needs at least one tube")
+
+    @property
+    def n_tubes(self) -> int:
+        return len(self.tubes)
+
+    @property
+    def max_lengths(self) -> np.ndarray:
+        return np.array([t.max_length for t in self.tubes])
+
+    def params(self) -> np.ndarray:
+        """Numeric parameter vector p = [K11_1..K11_N, K33_1..K33_N, u_hat_1 (3), ..., u_hat_N (3)]."""
+        return np.concatenate([[t.K11 for t in self.tubes], [t.K33 for t in self.tubes],
+                               np.ravel([t.precurvature for t in self.tubes])])
+
+    def length_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Length bounds (9) as implemented: ``A @ L <= ub`` with A of shape (2N, N), ub (2N,).
+
+        Rows 0..N-1 are ``-L_k <= 0`` (L_k >= 0); rows N..2N-1 are
+        ``l_k = sum_{i>=k} L_i <= max_length_k`` (tube k's exposed length cannot exceed the tube),
+        i.e. the upper-triangular matrix of ones against Table 1's maximum lengths.
+        """
+        n = self.n_tubes
+        A = np.vstack([-np.eye(n), np.triu(np.ones((n, n)))])
+        ub = np.concatenate([np.zeros(n), self.max_lengths])
+        return A, ub
+
+    def lengths_feasible(self, L, tol: float = 0.0) -> bool:
+        """True if the segment lengths L satisfy :meth:`length_bounds` up to ``tol`` [m]."""
+        A, ub = self.length_bounds()
+        return bool(np.all(A @ np.asarray(L, float) <= ub + tol))
+
+
+def load_robot(path: str | Path) -> Robot:
+    """Read a robot YAML file (SI units, see module docstring)."""
+    data = yaml.safe_load(Path(path).read_text())
+    try:
+        tubes = tuple(Tube(K11=float(t["K11"]), K33=float(t["K33"]),
+                           precurvature=tuple(float(c) for c in t["precurvature"]),
+                           max_length=float(t["max_length"])) for t in data["tubes"])
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"{path}: malformed robot description ({exc!r})") from exc
+    return Robot(tubes=tubes, name=str(data.get("name", Path(path).stem)))
