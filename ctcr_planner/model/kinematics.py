@@ -59,7 +59,7 @@ class KinematicsModel:
     interval, ``tol`` Newton tolerance on the max-norm of the residual, ``max_iter`` Newton steps.
     """
 
-    def __init__(self, robot: Robot, intervals_per_segment: int = 2, substeps: int = 4,
+    def __init__(self, robot: Robot, intervals_per_segment: int = 1, substeps: int = 8,
                  tol: float = 1e-12, max_iter: int = 25):
         if intervals_per_segment < 1 or substeps < 1:
             raise ValueError("intervals_per_segment and substeps must be >= 1")
@@ -163,32 +163,51 @@ class KinematicsModel:
 
     # ---- numeric functions ---------------------------------------------------------------------
 
-    def _numeric_setup(self, X, y):
-        """Expanded SX Functions with p fixed: Newton rootfinder, initial guess, backbone, Jacobians."""
-        p = self.params
-        g = self._residual_expr(X, y, p)
-        Xv = ca.vec(X)
-        G = ca.Function("fk_residual", [Xv, y], [ca.substitute(g, X, ca.reshape(Xv, X.shape))])
-        self._g = G
-        self._rootfinder = ca.rootfinder("fk", "newton", G, {
-            "abstol": self.tol, "abstolStep": self.tol, "max_iter": self.max_iter,
-            "error_on_fail": False, "print_iteration": False, "linear_solver": "csparse"})
-        self._guess = ca.Function("fk_guess", [y], [self._guess_expr(y, p)])
-        bb = self.backbone_expressions(X, y, p)
-        keys = ["s", "r", "q", "alpha", "beta", "segment_ends", "tip_tangent"]
-        self._backbone_keys = keys
-        self._backbone = ca.Function("fk_backbone", [X, y], [bb[k_] for k_ in keys])
-        self._jacobians = ca.Function("fk_jac", [X, y], [ca.jacobian(g, Xv), ca.jacobian(g, y)])
-
-    def _guess_expr(self, y, p):
-        """Nodes of the untwisted forward sweep: x(0) from (7) with beta(0) = 0, integrated."""
-        n = self.n_tubes
-        x = ca.vertcat(eq.base_conditions(y, n), ca.SX.zeros(n - 1))
+    def _sweep_expr(self, y, beta0, p):
+        """Nodes (nx x n_nodes) of the forward sweep from x(0) = (7) with beta(0) = beta0."""
+        x = ca.vertcat(eq.base_conditions(y, self.n_tubes), beta0)
         nodes = [x]
         for k, L in self._intervals_along(y):
             x = self._intervals[k - 1](x, L, p)[:, -1]
             nodes.append(x)
         return ca.horzcat(*nodes)
+
+    def _numeric_setup(self, X, y):
+        """Build, with p fixed, one Function ``_fk``: (y, beta0 guess) -> flat vector of the
+        solved nodes, the backbone samples and the final shooting residual.
+
+        The forward solve condenses the multiple-shooting residual onto its only free unknowns
+        beta(0): the continuity and base rows are satisfied exactly by the sweep through the same
+        RK4 interval maps, and Newton (exact AD Jacobian, inside CasADi) solves
+        beta(l_1)(beta(0)) = 0, made dimensionless by K33_1 max|u_hat|. The returned nodes thus
+        satisfy ``residual == 0`` to rounding; only N-1 unknowns need a linear solve.
+        """
+        p, nb = self.params, self.n_tubes - 1
+        beta0 = ca.SX.sym("beta0", nb)
+        nodes = self._sweep_expr(y, beta0, p)
+        scale = self.robot.tubes[0].K33 * max(np.abs(self.robot.tubes[0].precurvature).max(), 1.0)
+        shoot = ca.Function("fk_shoot", [beta0, y], [nodes[7 + nb:, -1] / scale])
+        sweep = ca.Function("fk_sweep", [beta0, y], [nodes])
+        self._guess = ca.Function("fk_guess", [y], [self._sweep_expr(y, ca.SX.zeros(nb), p)])
+        bb = self.backbone_expressions(X, y, p)
+        self._backbone_keys = [("s", 1), ("r", 3), ("q", 4), ("alpha", nb), ("beta", nb),
+                               ("segment_ends", 1), ("tip_tangent", 1)]
+        backbone = ca.Function("fk_backbone", [X, y], [ca.vertcat(*[ca.vec(bb[k].T)
+                                                                   for k, _ in self._backbone_keys])])
+        yM, guess = ca.MX.sym("y", 2 * self.n_tubes), ca.MX.sym("beta0", nb)
+        if nb:
+            newton = ca.rootfinder("fk_newton", "newton", shoot, {
+                "abstol": self.tol, "abstolStep": 1e-300, "max_iter": self.max_iter,
+                "error_on_fail": False, "linear_solver": "csparse"})
+            b0 = newton(guess, yM)
+        else:
+            b0 = guess
+        XM = sweep(b0, yM)
+        self._fk = ca.Function("fk", [yM, guess], [ca.vertcat(
+            ca.vec(XM), backbone(XM, yM), ca.norm_inf(shoot(b0, yM)))])
+        self._jacobians = ca.Function("fk_jac", [X, y], [ca.jacobian(self._residual_expr(X, y, p),
+                                                                     ca.vec(X)),
+                                                         ca.jacobian(self._residual_expr(X, y, p), y)])
 
     def _check_controls(self, y) -> np.ndarray:
         y = np.asarray(y, dtype=float).ravel()
@@ -205,28 +224,40 @@ class KinematicsModel:
         return np.array(self._guess(self._check_controls(y)))
 
     def solve(self, y, X0=None) -> Backbone:
-        """Forward kinematics y -> Backbone by Newton's method on the residual (exact sparse
-        Jacobian). Raises KinematicsError on bad input or if Newton does not converge."""
+        """Forward kinematics y -> Backbone by Newton's method (exact AD Jacobian) from
+        beta(0) = 0, or from beta(0) of the warm start X0 (e.g. a neighbouring solution's X).
+        Raises KinematicsError on bad input or if Newton does not converge."""
         y = self._check_controls(y)
-        X0 = self.initial_guess(y) if X0 is None else np.asarray(X0, dtype=float)
-        if X0.shape != (self.nx, self.n_nodes) or not np.all(np.isfinite(X0)):
-            raise KinematicsError(f"X0 must be finite with shape {(self.nx, self.n_nodes)}")
-        Xv = np.array(self._rootfinder(X0.ravel(order="F"), y)).ravel()
-        res = np.abs(np.array(self._g(Xv, y))).max() if np.all(np.isfinite(Xv)) else np.inf
-        if not res <= 1e3 * self.tol:
+        nb = self.n_tubes - 1
+        if X0 is None:
+            beta0 = np.zeros(nb)
+        else:
+            X0 = np.asarray(X0, dtype=float)
+            if X0.shape != (self.nx, self.n_nodes) or not np.all(np.isfinite(X0)):
+                raise KinematicsError(f"X0 must be finite with shape {(self.nx, self.n_nodes)}")
+            beta0 = X0[7 + nb:, 0]
+        out = np.array(self._fk(y, beta0)).ravel()
+        res = out[-1]
+        if not (np.all(np.isfinite(out)) and res <= 1e3 * self.tol):
             raise KinematicsError(
-                f"forward kinematics did not converge for y = {y.tolist()} (residual {res:.3g} "
-                f"after at most {self.max_iter} Newton steps); the configuration may be close to "
-                "an elastic instability (snapping) or the initial guess too far")
-        X = Xv.reshape((self.nx, self.n_nodes), order="F")
-        return self._make_backbone(X, y)
+                f"forward kinematics did not converge for y = {y.tolist()} (scaled residual "
+                f"{res:.3g} after at most {self.max_iter} Newton steps); the configuration may be "
+                "close to an elastic instability (snapping) or the initial guess too far")
+        return self._make_backbone(out[:-1], y)
 
-    def _make_backbone(self, X, y) -> Backbone:
-        out = dict(zip(self._backbone_keys, (np.array(v) for v in self._backbone(X, y))))
-        return Backbone(s=out["s"].ravel(), r=out["r"].T, q=out["q"].T, alpha=out["alpha"].T,
-                        beta=out["beta"].T, segment_ends=out["segment_ends"].ravel(),
+    def _make_backbone(self, flat, y) -> Backbone:
+        """Split the flat output of ``_fk`` into a Backbone."""
+        nX = self.nx * self.n_nodes
+        X = flat[:nX].reshape((self.nx, self.n_nodes), order="F")
+        parts, i = {}, nX
+        for key, rows in self._backbone_keys:
+            cols = {"segment_ends": self.n_tubes + 1, "tip_tangent": 3}.get(key, self.n_samples)
+            parts[key] = flat[i:i + rows * cols].reshape((cols, rows))
+            i += rows * cols
+        return Backbone(s=parts["s"].ravel(), r=parts["r"], q=parts["q"], alpha=parts["alpha"],
+                        beta=parts["beta"], segment_ends=parts["segment_ends"].ravel(),
                         tip_position=X[0:3, -1].copy(), tip_quaternion=X[3:7, -1].copy(),
-                        tip_tangent=out["tip_tangent"].ravel(), X=X, y=y)
+                        tip_tangent=parts["tip_tangent"].ravel(), X=X, y=y)
 
     def tip_jacobian(self, y, X=None) -> np.ndarray:
         """d tip_position / d y (3 x 2N) by the implicit function theorem on the residual:
