@@ -1,0 +1,1 @@
+"""rosbag2-compatible MCAP recording and replay, and plots from a bag."""

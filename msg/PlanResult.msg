@@ -1,0 +1,39 @@
+# The outcome of one PlanRequest. Exactly one PlanResult is published per request.
+# Lengths in metres, angles in radians, times in seconds.
+
+uint8 STATUS_SUCCEEDED=0          # converged; the tip reaches the target within tolerance
+uint8 STATUS_UNREACHABLE=1        # converged, but the target is out of reach: best reachable plan
+uint8 STATUS_TIME_LIMIT=2         # the planning time limit was hit; controls are the last iterate
+uint8 STATUS_INVALID_REQUEST=3    # rejected before solving (see message); no plan
+uint8 STATUS_SOLVER_ERROR=4       # the solver failed or its answer failed verification; no plan
+uint8 STATUS_PREEMPTED=5          # cancelled by a newer request; no plan
+
+# request_id of the PlanRequest this answers.
+string request_id
+# frame_id: frame of all positions; stamp: time the result was produced.
+std_msgs/Header header
+# One of STATUS_*.
+uint8 status
+# Human-readable explanation of the status.
+string message
+
+# Objective J and its terms (eq. 17), in the length unit of the request's weights (SI: metres).
+float64 objective
+float64 m1                        # final-time penalty, eqs. (10)/(11)
+float64 j1                        # path tracking, eq. (12)
+float64 j2                        # working volume, eqs. (13)-(15)
+float64 j3                        # rate regularisation
+
+# Tip position error |r(y(1), l_1) - r_tar| at t = 1 [m].
+float64 tip_position_error
+# Angle between the tip tangent d3 and the target tangent at t = 1 [rad]; 0 when no tangent target.
+float64 tip_tangent_error
+
+# Solver iterations and wall-clock solve time [s].
+uint32 iterations
+float64 solve_time
+
+# Number of tubes N; every ControlPoint array has N entries.
+uint32 n_tubes
+# Planned controls y(t_k) and rates v(t_k) at the pseudo-time nodes t_0..t_m.
+ControlPoint[] points

@@ -1,0 +1,49 @@
+# Set up (idempotently) and enter the project's environment. Source it: `source scripts/env.sh`.
+#
+# On a fresh machine this creates the venv (.venv, or $CTCR_VENV), installs the pinned
+# requirements and builds/installs the package (rosidl interfaces, launchers, share files) with
+# `pip install --no-build-isolation .`. Each step reruns only when its inputs changed (content
+# hashes stored in the venv), so a set-up environment costs well under a second.
+
+CTCR_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+CTCR_VENV="${CTCR_VENV:-$CTCR_ROOT/.venv}"
+CTCR_PYTHON="${CTCR_PYTHON:-python3}"
+
+ctcr_hash() {  # content hash of the given files and directories (sorted, deterministic)
+  (cd "$CTCR_ROOT" && find "$@" -type f ! -path '*/__pycache__/*' ! -name '*.pyc' -print0 2>/dev/null \
+    | LC_ALL=C sort -z | xargs -0 sha256sum | sha256sum | cut -d' ' -f1)
+}
+
+ctcr_setup() {
+  local stamp want
+  if [ ! -x "$CTCR_VENV/bin/python" ]; then
+    echo "[env] creating venv $CTCR_VENV" >&2
+    "$CTCR_PYTHON" -m venv "$CTCR_VENV" || return 1
+    touch "$CTCR_VENV/COLCON_IGNORE"  # a colcon crawl of the repository must not enter the venv
+  fi
+  want="$(ctcr_hash requirements-ros-jazzy.txt requirements-dev.txt)"
+  stamp="$CTCR_VENV/.ctcr-requirements.sha256"
+  if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+    echo "[env] installing pinned requirements (ROS 2 Jazzy wheels, casadi, mcap, ...)" >&2
+    "$CTCR_VENV/bin/pip" install -q --disable-pip-version-check -r "$CTCR_ROOT/requirements-dev.txt" \
+      2> >(grep -v "^WARNING: Location" >&2) || return 1
+    echo "$want" > "$stamp"
+    rm -f "$CTCR_VENV/.ctcr-package.sha256"
+  fi
+  want="$(ctcr_hash CMakeLists.txt cmake setup.py package.xml msg srv config ctcr_planner)"
+  stamp="$CTCR_VENV/.ctcr-package.sha256"
+  if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+    echo "[env] building and installing ctcr_planner into the venv" >&2
+    (cd "$CTCR_ROOT" && rm -rf build/temp.* build/lib build/bdist.* \
+      && AMENT_PREFIX_PATH="$CTCR_VENV" "$CTCR_VENV/bin/pip" install -q --disable-pip-version-check \
+        --no-build-isolation --no-deps . > "$CTCR_VENV/.ctcr-build.log" 2>&1) \
+      || { echo "[env] package build failed; log: $CTCR_VENV/.ctcr-build.log" >&2; tail -n 30 "$CTCR_VENV/.ctcr-build.log" >&2; return 1; }
+    echo "$want" > "$stamp"
+  fi
+}
+
+ctcr_setup || { echo "[env] set-up failed" >&2; return 1 2>/dev/null || exit 1; }
+export VIRTUAL_ENV="$CTCR_VENV"
+export PATH="$CTCR_VENV/bin:$PATH"
+export AMENT_PREFIX_PATH="$CTCR_VENV"
+export MPLBACKEND=Agg

@@ -1,0 +1,72 @@
+"""`colcon build` of the repository as a workspace package, plain and with --symlink-install.
+
+colcon (from PyPI, in the venv) types the package by package.xml (ament_cmake) and builds it through
+CMakeLists.txt; the install tree, once `install/setup.bash` is sourced, must import the interfaces
+and hold the `ros2 run` launchers.
+"""
+
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+CHECK_INSTALL = textwrap.dedent("""
+    import sys
+    from pathlib import Path
+    from ament_index_python.packages import get_package_prefix, get_package_share_directory
+    import ctcr_planner.msg as msg
+    from ctcr_planner.msg import PlanRequest, PlanResult
+    from ctcr_planner.srv import ComputePlan
+    import rclpy
+    rclpy.init()
+    node = rclpy.create_node("colcon_check")
+    node.create_publisher(PlanResult, "plan_result", 1)  # loads the typesupport libraries
+    node.destroy_node()
+    rclpy.shutdown()
+    print(get_package_prefix("ctcr_planner"))
+    print(Path(msg.__file__).resolve())
+    print(get_package_share_directory("ctcr_planner"))
+""")
+
+
+def colcon_build(workspace: Path, *extra: str) -> subprocess.CompletedProcess:
+    colcon = shutil.which("colcon", path=str(Path(sys.prefix) / "bin"))
+    assert colcon, "colcon is not installed in the venv"
+    env = dict(os.environ, AMENT_PREFIX_PATH=sys.prefix)
+    return subprocess.run(
+        [colcon, "--log-base", str(workspace / "log"), "build", "--base-paths", str(REPO),
+         "--build-base", str(workspace / "build"), "--install-base", str(workspace / "install"),
+         "--event-handlers", "console_direct-", *extra, "--cmake-args", "-DBUILD_TESTING=OFF"],
+        cwd=workspace, env=env, capture_output=True, text=True, timeout=300)
+
+
+def run_in_sourced_install(workspace: Path, script: str) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH",)}
+    command = f'source "{workspace}/install/setup.bash" && exec "{sys.executable}" -c "$0"'
+    return subprocess.run(["bash", "-c", command, script], cwd=workspace, env=env,
+                          capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize("mode", [[], ["--symlink-install"]], ids=["plain", "symlink-install"])
+def test_colcon_build_installs_importable_interfaces(tmp_path, mode):
+    build = colcon_build(tmp_path, *mode)
+    assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
+    install = tmp_path / "install" / "ctcr_planner"
+    for executable in ("planner_node", "sim_node", "recorder_node", "replay_node"):
+        launcher = install / "lib" / "ctcr_planner" / executable
+        assert os.access(launcher, os.X_OK), f"{launcher} is not executable"
+    checked = run_in_sourced_install(tmp_path, CHECK_INSTALL)
+    assert checked.returncode == 0, checked.stderr[-3000:]
+    prefix, msg_file, share = checked.stdout.split()
+    assert Path(prefix) == install
+    assert Path(msg_file).is_relative_to(tmp_path), msg_file
+    assert (Path(share) / "package.xml").is_file()
+    if mode:  # --symlink-install: the installed Python sources are links into the repository
+        installed_init = next((install / "lib").glob("python3*/site-packages/ctcr_planner/__init__.py"))
+        assert installed_init.resolve() == (REPO / "ctcr_planner" / "__init__.py").resolve()

@@ -1,0 +1,49 @@
+"""The installed package is what `ros2 run` and the ament index resolve (pip path into the venv)."""
+
+import sys
+from pathlib import Path
+
+import pytest
+from ament_index_python.packages import get_package_share_directory, get_resource
+
+from ros2_layout import EXECUTABLES, PACKAGE, ros2_run_executable
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_package_is_in_the_ament_index():
+    content, prefix = get_resource("packages", PACKAGE)
+    assert Path(prefix) == Path(sys.prefix)
+    interfaces, _ = get_resource("rosidl_interfaces", PACKAGE)
+    assert set(interfaces.split()) >= {"msg/PlanRequest.msg", "msg/PlanResult.msg",
+                                       "msg/PlanProgress.msg", "msg/ControlPoint.msg",
+                                       "srv/ComputePlan.srv"}
+
+
+@pytest.mark.parametrize("relative", ["package.xml", "msg/PlanRequest.msg", "msg/PlanResult.msg",
+                                      "msg/PlanProgress.msg", "msg/ControlPoint.msg",
+                                      "srv/ComputePlan.srv"])
+def test_share_files_are_installed_as_in_the_source(relative):
+    installed = Path(get_package_share_directory(PACKAGE)) / relative
+    assert installed.read_bytes() == (REPO / relative).read_bytes()
+
+
+def test_config_directory_is_installed():
+    share = Path(get_package_share_directory(PACKAGE))
+    source_files = sorted(p.relative_to(REPO / "config") for p in (REPO / "config").rglob("*") if p.is_file())
+    assert source_files, "config/ is empty"
+    for relative in source_files:
+        assert (share / "config" / relative).is_file(), f"config/{relative} not installed"
+
+
+@pytest.mark.parametrize("executable", EXECUTABLES)
+def test_ros2_run_finds_exactly_one_launcher(executable):
+    path = ros2_run_executable(PACKAGE, executable)
+    interpreter = Path(path.read_text().splitlines()[0].removeprefix("#!"))
+    assert interpreter.parent == Path(sys.prefix) / "bin", f"{path} runs {interpreter}, not the venv's python"
+
+
+def test_installed_interfaces_come_from_the_venv():
+    import ctcr_planner.msg as msg
+
+    assert Path(msg.__file__).is_relative_to(Path(sys.prefix))
