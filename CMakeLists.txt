@@ -16,6 +16,7 @@ endif()
 find_package(ament_cmake REQUIRED)
 find_package(ament_cmake_python REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
+find_package(builtin_interfaces REQUIRED)
 find_package(std_msgs REQUIRED)
 find_package(geometry_msgs REQUIRED)
 find_package(nav_msgs REQUIRED)
@@ -23,11 +24,12 @@ include(cmake/drop_missing_include_dirs.cmake)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   msg/ControlPoint.msg
+  msg/ExecutionStatus.msg
   msg/PlanProgress.msg
   msg/PlanRequest.msg
   msg/PlanResult.msg
   srv/ComputePlan.srv
-  DEPENDENCIES std_msgs geometry_msgs nav_msgs)
+  DEPENDENCIES builtin_interfaces std_msgs geometry_msgs nav_msgs)
 ctcr_drop_source_prefixed_interface_dirs(${PROJECT_NAME}__rosidl_generator_py)
 
 # The Python code goes into the package rosidl created (after it, so our __init__.py wins).

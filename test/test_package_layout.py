@@ -16,12 +16,12 @@ def test_package_is_in_the_ament_index():
     assert Path(prefix) == Path(sys.prefix)
     interfaces, _ = get_resource("rosidl_interfaces", PACKAGE)
     assert set(interfaces.split()) >= {"msg/PlanRequest.msg", "msg/PlanResult.msg",
-                                       "msg/PlanProgress.msg", "msg/ControlPoint.msg",
+                                       "msg/PlanProgress.msg", "msg/ControlPoint.msg", "msg/ExecutionStatus.msg",
                                        "srv/ComputePlan.srv"}
 
 
 @pytest.mark.parametrize("relative", ["package.xml", "msg/PlanRequest.msg", "msg/PlanResult.msg",
-                                      "msg/PlanProgress.msg", "msg/ControlPoint.msg",
+                                      "msg/PlanProgress.msg", "msg/ControlPoint.msg", "msg/ExecutionStatus.msg",
                                       "srv/ComputePlan.srv"])
 def test_share_files_are_installed_as_in_the_source(relative):
     installed = Path(get_package_share_directory(PACKAGE)) / relative

@@ -1,0 +1,23 @@
+# State of the (simulated) actuator driver executing a JointTrajectory, published on every change
+# and periodically while executing.
+
+uint8 STATE_IDLE=0        # no trajectory; holding the current joint state
+uint8 STATE_EXECUTING=1   # integrating the commanded rates of the current trajectory
+uint8 STATE_SUCCEEDED=2   # the trajectory's last point was reached
+uint8 STATE_REJECTED=3    # the last trajectory was refused (see message); state unchanged
+uint8 STATE_ABORTED=4     # replaced by a newer trajectory before it finished
+
+# Time of the status; frame_id: the robot base frame.
+std_msgs/Header header
+# One of STATE_*.
+uint8 state
+# Human-readable reason (rejections, clamps, completion).
+string message
+# Stamp of the JointTrajectory's header that this status refers to (identifies the trajectory).
+builtin_interfaces/Time trajectory_stamp
+# Fraction of the trajectory's duration executed so far, in [0, 1].
+float64 progress
+# True when a joint limit of the robot clamped the integrated state during this trajectory.
+bool clamped
+# Names of the joints that were clamped (empty if none).
+string[] clamped_joints
