@@ -192,7 +192,7 @@ class KinematicsModel:
         bb = self.backbone_expressions(X, y, p)
         self._backbone_keys = [("s", 1), ("r", 3), ("q", 4), ("alpha", nb), ("beta", nb),
                                ("segment_ends", 1), ("tip_tangent", 1)]
-        backbone = ca.Function("fk_backbone", [X, y], [ca.vertcat(*[ca.vec(bb[k].T)
+        backbone = ca.Function("fk_backbone", [X, y], [ca.vertcat(*[ca.vec(bb[k])
                                                                    for k, _ in self._backbone_keys])])
         yM, guess = ca.MX.sym("y", 2 * self.n_tubes), ca.MX.sym("beta0", nb)
         if nb:
