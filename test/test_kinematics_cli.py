@@ -1,0 +1,63 @@
+"""``python -m ctcr_planner fk CONFIGS.json [--robot ROBOT.yaml]`` via subprocess."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ctcr_planner.model import KinematicsModel, load_robot
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_fk(tmp_path, configs, *extra):
+    path = tmp_path / "configs.json"
+    path.write_text(configs if isinstance(configs, str) else json.dumps(configs))
+    return subprocess.run([sys.executable, "-m", "ctcr_planner", "fk", str(path), *extra],
+                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+
+
+def test_fk_prints_tip_pose_and_backbone(tmp_path):
+    configs = [{"L": [0.04, 0.06, 0.05], "theta": [0.5, 3.64, 3.84]},
+               {"L": [0.05, 0.0, 0.03], "theta": [0.0, 1.0, -2.0]}]
+    proc = run_fk(tmp_path, configs)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    model = KinematicsModel(load_robot(ROOT / "config" / "robots" / "table1.yaml"))
+    assert len(out) == 2
+    for c, o in zip(configs, out):
+        b = model.solve(c["L"] + c["theta"])
+        assert np.allclose(o["tip_position"], b.tip_position, atol=1e-12)
+        assert np.allclose(o["tip_quaternion"], b.tip_quaternion, atol=1e-12)
+        assert np.allclose(o["tip_tangent"], b.tip_tangent, atol=1e-12)
+        assert np.allclose(o["backbone"]["s"], b.s) and np.allclose(o["backbone"]["r"], b.r)
+        assert np.allclose(o["backbone"]["r"][-1], o["tip_position"], atol=1e-15)
+
+
+def test_fk_with_other_robot(tmp_path):
+    proc = run_fk(tmp_path, [{"L": [0.05, 0.04], "theta": [0.1, 0.2]}],
+                  "--robot", str(ROOT / "config" / "robots" / "two_tubes.yaml"))
+    assert proc.returncode == 0, proc.stderr
+    assert len(json.loads(proc.stdout)[0]["tip_position"]) == 3
+
+
+@pytest.mark.parametrize("configs, message", [
+    ([{"L": [0.04, 0.06], "theta": [0.5, 3.64, 3.84]}], "needs 3 values"),
+    ('[{"L": [0.04, NaN, 0.05], "theta": [0.5, 3.64, 3.84]}]', "non-finite"),
+    ([{"L": [0.4, 0.6, 0.5], "theta": [0.5, 3.64, 3.84]}], "did not converge"),
+    ("not json", "error"),
+    ({"L": [0.04, 0.06, 0.05]}, "JSON list"),
+])
+def test_fk_errors_go_to_stderr_without_traceback(tmp_path, configs, message):
+    proc = run_fk(tmp_path, configs)
+    assert proc.returncode != 0
+    assert message in proc.stderr and "Traceback" not in proc.stderr
+    assert proc.stdout == ""
+
+
+def test_fk_missing_robot_file(tmp_path):
+    proc = run_fk(tmp_path, [], "--robot", str(tmp_path / "nope.yaml"))
+    assert proc.returncode != 0 and "nope.yaml" in proc.stderr and "Traceback" not in proc.stderr
