@@ -51,5 +51,12 @@ float64[] reference_controls
 geometry_msgs/Vector3 cone_axis
 float64 cone_half_angle
 
+# Length [m] in which the objective is evaluated: the weights above and the objective values of the
+# PlanResult refer to it (the paper's section 6 uses 0.1 m). 0: 1 m (SI).
+float64 length_unit
+# Tip position error [m] at t = 1 above which a converged plan is reported as STATUS_UNREACHABLE
+# (best reachable plan); 0: the planner's default.
+float64 position_tolerance
+
 # Wall-clock limit of the solve [s]; 0: the planner's default.
 float64 time_limit

@@ -17,7 +17,7 @@ uint8 status
 # Human-readable explanation of the status.
 string message
 
-# Objective J and its terms (eq. 17), in the length unit of the request's weights (SI: metres).
+# Objective J and its terms (eq. 17), evaluated in the request's length_unit (default 1 m).
 float64 objective
 float64 m1                        # final-time penalty, eqs. (10)/(11)
 float64 j1                        # path tracking, eq. (12)
