@@ -69,17 +69,18 @@ def _sweep(robot, y, beta0, rtol, atol, dense=False):
     return z[:3], z[3:12].reshape(3, 3), np.array(ends[::-1]), sols
 
 
-def reference_solve(robot, y, rtol=1e-11, atol=1e-13):
-    """Shooting on beta(0): returns dict tip_position, tip_R, beta0, solutions (dense, per segment)."""
+def reference_solve(robot, y, rtol=1e-11, atol=1e-13, beta0_guess=None):
+    """Shooting on beta(0) from beta0_guess (default 0): returns dict tip_position, tip_R, beta0,
+    solutions (dense, per segment)."""
     y = np.asarray(y, dtype=float)
     n = robot.n_tubes
     if n == 1:
         beta0 = np.zeros(0)
     else:
         scale = robot.tubes[0].K33 * np.abs(robot.tubes[0].precurvature).max()
-        res = root(lambda b: _sweep(robot, y, b, rtol, atol)[2] / scale, np.zeros(n - 1),
-                   method="hybr", options={"xtol": 1e-12})
-        if np.abs(res.fun).max() > 1e-9:
+        guess = np.zeros(n - 1) if beta0_guess is None else beta0_guess
+        res = root(lambda b: _sweep(robot, y, b, rtol, atol)[2] / scale, guess, method="hybr", options={"xtol": 1e-12})
+        if np.abs(res.fun).max() > max(1e-9, 10 * rtol):
             raise RuntimeError(f"reference shooting failed: {res.message}")
         beta0 = res.x
     r, R, _, sols = _sweep(robot, y, beta0, rtol, atol, dense=True)
