@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 from ament_index_python.packages import get_package_share_directory, get_resource
 
-from ros2_layout import EXECUTABLES, PACKAGE, ros2_run_executable
+from ctcr_planner.ros2_run import EXECUTABLES, PACKAGE, ros2_run_executable
 
 REPO = Path(__file__).resolve().parents[1]
 

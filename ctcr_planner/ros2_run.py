@@ -1,7 +1,9 @@
-"""What `ros2 run` and `ros2 pkg` would resolve, without ros2cli (not on PyPI).
+"""Resolve ``ros2 run <package> <executable>`` without ros2cli (which is not on PyPI).
 
-Repeats Jazzy's ros2run lookup: ament index prefix of the package, then a walk of
-``<prefix>/lib/<package>`` (dot-dirs pruned) for executable files named like the executable.
+The same lookup as Jazzy's ros2run: the package's prefix from the ament index
+(``AMENT_PREFIX_PATH``), then a walk of ``<prefix>/lib/<package>`` with dot-dirs pruned, keeping
+executable files named like the executable; exactly one must match. The main job starts the nodes
+through this, and the tests use it to prove the installed layout is what ``ros2 run`` finds.
 """
 
 import os
@@ -27,6 +29,7 @@ def ros2_run_candidates(package: str, executable: str) -> list[Path]:
 
 
 def ros2_run_executable(package: str, executable: str) -> Path:
+    """The one executable ``ros2 run`` would start; LookupError (naming the hits) otherwise."""
     hits = ros2_run_candidates(package, executable)
     if len(hits) != 1:
         raise LookupError(f"ros2 run would find {[str(h) for h in hits]} for {executable!r} "
