@@ -1,0 +1,29 @@
+"""The optimal control problem (17) of the paper: grid, objectives (10)-(15), NLP, IPOPT. No ROS.
+
+Python API (SI units; the objective in the request's ``length_unit``)::
+
+    from ctcr_planner.model import load_robot
+    from ctcr_planner.ocp import (Planner, PlannerOptions, PlanProblem, PlanResult, PlanStatus,
+                                  Weights, OrientationMode, VolumeMeasure, SolveProgress)
+
+    planner = Planner(load_robot("config/robots/table1.yaml"), intervals=10)
+    problem = PlanProblem(initial_controls=y0, target_position=r_tar,
+                          weights=Weights(lambda0=400, lambda2=50, lambda3=5),
+                          volume_measure=VolumeMeasure.FTL_DEVIATION, reference_controls=y_ftl,
+                          length_unit=0.1)
+    result = planner.solve(problem, warm_start=None, callback=None, time_limit=None)
+    result.status, result.objective, result.controls          # PlanStatus, J, y(t_k) (m+1, 2N)
+
+Example files (``config/examples/*.yaml``) are read by :func:`load_example`, which converts their
+lengths (given in the file's ``length_unit``) to SI. Modules: ``problem`` (request, validation),
+``grid`` (time grid, (18)), ``objectives`` ((10)-(16) as CasADi expressions), ``nlp``
+(transcription and exact derivatives), ``planner`` (IPOPT, warm start, callback, verification),
+``result``, ``examples`` (YAML), ``cli`` (``plan``, ``paper-tables``).
+"""
+
+from .planner import Planner, PlannerOptions
+from .problem import InvalidProblem, OrientationMode, PlanProblem, VolumeMeasure, Weights
+from .result import PlanResult, PlanStatus, SolveProgress
+
+__all__ = ["Planner", "PlannerOptions", "PlanProblem", "PlanResult", "PlanStatus", "SolveProgress",
+           "Weights", "OrientationMode", "VolumeMeasure", "InvalidProblem"]

@@ -1,0 +1,333 @@
+"""Direct transcription of the optimal control problem (17) into one sparse NLP (section 5).
+
+Decision variables w = [vec(Z), vec(V)]:
+
+* Z (nz x (m+1)), column k is the stage z_k = [y(t_k); vec(X_k)]: the controls and the
+  discretised BVP state X_k (nx x n_nodes) of the robot at node t_k. The BVP (6)-(7) holds at every
+  node as equality constraints ``model.residual(X_k, y_k, p) = 0``: no forward-kinematics problem
+  is solved inside the optimisation. y(t_0) is fixed to y(0) by its bounds (eq. 8).
+* V (2N x m): the rates v_{k+1/2}, tied to Y by the central differences (18).
+
+Constraints g = [per node k = 0..m: BVP residual, tube lengths l(t_k) (9), tip-tangent cone
+d3 . axis (16); then the central differences (18)]. L_k >= 0 of (9) are variable bounds; the
+bounds of the length and cone rows are set per solve (node 0 is fixed, its rows are free), so one
+built NLP serves problems with and without the cone.
+
+Objective (section 5): J = sum_k f_node(z_k) + sum_k f_interval(z_k, z_{k+1}, v_k) with
+f_node = lambda0 [k = m] M1 + w_k (lambda1 J1-integrand + lambda2 J2-inner (13)) (trapezoid weights
+w_k) and f_interval = lambda2 swept area (15) + lambda3 (1/m) |v_k|^2 (J3).
+
+Derivatives: every node and interval quantity is one SX Function whose gradient, Jacobian and
+Lagrangian Hessian are generated symbolically once (CasADi AD, CSE'd) and mapped over the nodes
+and intervals; :class:`TranscribedOcp` assembles them into the NLP's block (tri)diagonal Jacobian
+and Hessian and hands them to ``nlpsol`` as ``grad_f``, ``jac_g`` and ``hess_lag``. Build time is
+therefore independent of m, and evaluation is one pass of compiled-to-VM SX code per block
+(measured in bench/ocp.py against CasADi's own MX and expanded-SX derivatives).
+
+The FTL reference y_FTL of (13) is built into the NLP (``FollowTheLeaderCurve`` takes numeric
+controls), so it is part of the structure; everything else is a parameter (:class:`ParameterLayout`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ctcr_planner.model import FollowTheLeaderCurve, KinematicsModel
+
+from . import objectives as obj
+from .grid import trapezoid_weights
+from .problem import VolumeMeasure
+
+# Smoothing of the norms in (13) and (15) (note 12), in the objective's length unit (resp. its
+# square), chosen by measurement (closing note of the issue): the bias is at most eps * l_1 per
+# node, < 0.3 % of the paper's J2 values; much smaller values make the Hessian stiff near the base,
+# where the distance and the area density vanish, and cost IPOPT iterations.
+DISTANCE_SMOOTHING = 1e-4
+AREA_SMOOTHING = 1e-6
+
+
+class ParameterLayout:
+    """Named slices of the NLP parameter vector p: global entries, then per-node path data."""
+
+    GLOBAL = {
+        "weights": 4,                  # lambda0..lambda3 of (17)
+        "path_orientation_weight": 1,  # lambda of (12)
+        "quaternion_weight": 1,        # lambda of (10); 0 unless a full orientation target
+        "tangent_weight": 1,           # lambda of (11); 0 unless a tangent target
+        "unit": 1,                     # objective length unit [m]
+        "target_position": 3,
+        "target_quaternion": 4,
+        "target_tangent": 3,
+        "cone_axis": 3,
+    }
+    NODE = {"path_position": 3, "path_tangent": 3}   # r_path(t_k), n_path(t_k) (zero: no term)
+
+    def __init__(self, intervals: int):
+        self.nodes = intervals + 1
+        self.n_global = sum(self.GLOBAL.values())
+        self.n_node = sum(self.NODE.values())
+        self.size = self.n_global + self.n_node * self.nodes
+
+    @staticmethod
+    def _slices(sizes: dict) -> dict:
+        offsets = np.cumsum([0] + list(sizes.values()))
+        return {name: slice(int(a), int(b)) for name, a, b in zip(sizes, offsets[:-1], offsets[1:])}
+
+    def split(self, p):
+        """(global parameter vector, node parameters n_node x (m+1)) of a symbolic p."""
+        return p[:self.n_global], ca.reshape(p[self.n_global:], self.n_node, self.nodes)
+
+    def split_global(self, p_global) -> dict:
+        return {name: p_global[s] for name, s in self._slices(self.GLOBAL).items()}
+
+    def split_node(self, p_node) -> dict:
+        return {name: p_node[s] for name, s in self._slices(self.NODE).items()}
+
+    def pack(self, global_values: dict, path_positions: np.ndarray, path_tangents: np.ndarray) -> np.ndarray:
+        """Numeric p from a dict of GLOBAL entries and the path at the nodes, each (m+1, 3)."""
+        p_global = np.zeros(self.n_global)
+        slices = self._slices(self.GLOBAL)
+        for name, value in global_values.items():
+            value = np.ravel(np.asarray(value, float))
+            if value.size != slices[name].stop - slices[name].start:
+                raise ValueError(f"parameter {name}: expected {self.GLOBAL[name]} values, got {value.size}")
+            p_global[slices[name]] = value
+        p_node = np.hstack([path_positions, path_tangents]).T
+        return np.concatenate([p_global, np.ravel(p_node, order="F")])
+
+
+@dataclass(frozen=True)
+class VariableLayout:
+    """w = [vec(Z), vec(V)], z_k = [y_k; vec(X_k)] (column-major vec throughout)."""
+
+    n_controls: int
+    nx: int
+    n_nodes: int
+    intervals: int
+
+    @property
+    def nz(self) -> int:
+        return self.n_controls + self.nx * self.n_nodes
+
+    @property
+    def n_z(self) -> int:
+        return self.nz * (self.intervals + 1)
+
+    @property
+    def size(self) -> int:
+        return self.n_z + self.n_controls * self.intervals
+
+    def split(self, w):
+        """(Z, V) of a symbolic w."""
+        return (ca.reshape(w[:self.n_z], self.nz, self.intervals + 1),
+                ca.reshape(w[self.n_z:], self.n_controls, self.intervals))
+
+    def unpack(self, w: np.ndarray):
+        """Numeric (Y (2N x (m+1)), V (2N x m), [X_k] list of nx x n_nodes) from w."""
+        w = np.asarray(w, float).ravel()
+        Z = w[:self.n_z].reshape((self.nz, self.intervals + 1), order="F")
+        V = w[self.n_z:].reshape((self.n_controls, self.intervals), order="F")
+        X = [Z[self.n_controls:, k].reshape((self.nx, self.n_nodes), order="F")
+             for k in range(self.intervals + 1)]
+        return Z[:self.n_controls], V, X
+
+    def pack(self, Y: np.ndarray, V: np.ndarray, X: list) -> np.ndarray:
+        Z = np.vstack([Y, np.column_stack([np.ravel(Xk, order="F") for Xk in X])])
+        return np.concatenate([np.ravel(Z, order="F"), np.ravel(V, order="F")])
+
+    def controls_index(self, k: int) -> slice:
+        """Positions of y(t_k) in w."""
+        return slice(k * self.nz, k * self.nz + self.n_controls)
+
+
+class TranscribedOcp:
+    """The NLP of (17) for one robot model, m intervals, a J2 measure and an FTL reference.
+
+    Attributes: ``nlp`` (dict x, p, f, g), ``derivatives`` (dict of nlpsol options grad_f, jac_g,
+    hess_lag), ``variables``, ``parameters``, ``rows`` (slices of g per node block and for the
+    rates), ``terms`` Function (w, p) -> (J, M1, J1, J2, J3), ``tips`` Function (w, p) -> tip
+    positions and tangents (3 x (m+1)).
+    """
+
+    def __init__(self, model: KinematicsModel, intervals: int, volume_measure: VolumeMeasure,
+                 reference_controls=None):
+        self.model = model
+        self.intervals = m = intervals
+        self.volume_measure = VolumeMeasure(volume_measure)
+        self.reference = (None if reference_controls is None
+                          else FollowTheLeaderCurve(model.robot, reference_controls))
+        n = model.n_tubes
+        self.variables = V_ = VariableLayout(2 * n, model.nx, model.n_nodes, m)
+        self.parameters = ParameterLayout(m)
+        self.max_tube_lengths = model.robot.length_bounds()[1][n:]
+
+        node = self._node_function()
+        interval = self._interval_function()
+        self.n_node_rows = node.size1_out(1)
+        self.rows = {"residual": slice(0, model.nx * model.n_nodes),
+                     "lengths": slice(model.nx * model.n_nodes, model.nx * model.n_nodes + n),
+                     "cone": slice(self.n_node_rows - 1, self.n_node_rows)}
+        self.n_g = self.n_node_rows * (m + 1) + 2 * n * m
+        self.rate_rows = slice(self.n_node_rows * (m + 1), self.n_g)
+
+        w = ca.MX.sym("w", V_.size)
+        p = ca.MX.sym("p", self.parameters.size)
+        lam_f = ca.MX.sym("lam_f")
+        lam_g = ca.MX.sym("lam_g", self.n_g)
+        Z, V = V_.split(w)
+        p_global, p_nodes = self.parameters.split(p)
+        node_weights = ca.DM(np.vstack([trapezoid_weights(m), np.eye(1, m + 1, m)]))  # w_k, [k = m]
+        node_args = [Z, p_nodes, node_weights, p_global]
+        interval_args = [Z[:, :-1], Z[:, 1:], V, p_global]
+
+        f_nodes, g_nodes, *report = node.map(m + 1)(*node_args)
+        f_intervals, *interval_report = interval.map(m)(*interval_args)
+        rate_jacobian = self._rate_jacobian()
+        g = ca.vertcat(ca.vec(g_nodes), ca.mtimes(rate_jacobian, w))
+        f = ca.sum2(f_nodes) + ca.sum2(f_intervals)
+        self.nlp = {"x": w, "p": p, "f": f, "g": g}
+
+        grad = self._gradient(node, interval, node_args, interval_args)
+        jac = self._jacobian(node, node_args, rate_jacobian)
+        mu_nodes = ca.reshape(lam_g[:self.n_node_rows * (m + 1)], self.n_node_rows, m + 1)
+        hess = self._hessian(node, interval, node_args, interval_args, lam_f, mu_nodes)
+        self.derivatives = {
+            "grad_f": ca.Function("nlp_grad_f", [w, p], [f, grad], ["x", "p"], ["f", "grad_f_x"]),
+            "jac_g": ca.Function("nlp_jac_g", [w, p], [g, jac], ["x", "p"], ["g", "jac_g_x"]),
+            "hess_lag": ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [ca.triu(hess)],
+                                    ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]),
+        }
+
+        M1, J1, deviation, tip_r, tip_d3 = report
+        swept, J3 = interval_report
+        J2 = (ca.sum2(deviation) if self.volume_measure == VolumeMeasure.FTL_DEVIATION
+              else ca.sum2(swept))
+        self.terms = ca.Function("ocp_terms", [w, p], [f, M1[-1], ca.sum2(J1), J2, ca.sum2(J3)],
+                                 ["w", "p"], ["J", "M1", "J1", "J2", "J3"])
+        self.tips = ca.Function("ocp_tips", [w, p], [tip_r, tip_d3], ["w", "p"], ["r", "d3"])
+
+    # ---- stage functions (SX) --------------------------------------------------------------------
+
+    def _node_function(self) -> ca.Function:
+        """One time node t_k: (z_k, node parameters, (w_k, [k = m]), global parameters) ->
+        (f_node, g_node, M1, w_k J1-integrand, w_k J2-inner, tip position, tip tangent)."""
+        model, n = self.model, self.model.n_tubes
+        z = ca.SX.sym("z", self.variables.nz)
+        p_node = ca.SX.sym("p_node", self.parameters.n_node)
+        node_weight = ca.SX.sym("node_weight", 2)
+        p_global = ca.SX.sym("p_global", self.parameters.n_global)
+        G = self.parameters.split_global(p_global)
+        P = self.parameters.split_node(p_node)
+        y, X = z[:2 * n], ca.reshape(z[2 * n:], model.nx, model.n_nodes)
+        unit = G["unit"]
+        backbone = model.backbone_expressions(X, y, model.params)
+        tip_r, tip_q, tip_d3 = backbone["tip_position"], backbone["tip_quaternion"], backbone["tip_tangent"]
+        M1 = obj.final_penalty(tip_r, tip_q, tip_d3, G["target_position"], G["target_quaternion"],
+                               G["target_tangent"], G["quaternion_weight"], G["tangent_weight"], unit)
+        J1 = node_weight[0] * obj.path_tracking_integrand(
+            tip_r, tip_d3, P["path_position"], P["path_tangent"], G["path_orientation_weight"], unit)
+        if self.reference is not None and self.volume_measure == VolumeMeasure.FTL_DEVIATION:
+            reference = self.reference.position(backbone["s"])
+            J2 = node_weight[0] * obj.ftl_deviation_inner(backbone["s"], backbone["r"], reference,
+                                                          unit, DISTANCE_SMOOTHING)
+        else:
+            J2 = ca.SX(0)
+        lam = G["weights"]
+        f = node_weight[1] * lam[0] * M1 + lam[1] * J1 + lam[2] * J2
+        A = model.robot.length_bounds()[0][n:]
+        g = ca.vertcat(model.residual(X, y, model.params), ca.mtimes(ca.DM(A), y[:n]),
+                       obj.tangent_cone_margin(tip_d3, G["cone_axis"]))
+        outputs = ca.cse([f, g, M1, J1, J2, tip_r, tip_d3])
+        return ca.Function("ocp_node", [z, p_node, node_weight, p_global], outputs)
+
+    def _interval_function(self) -> ca.Function:
+        """One interval [t_k, t_{k+1}]: (z_k, z_{k+1}, v_{k+1/2}, global parameters) ->
+        (f_interval, swept area (15), J3 part)."""
+        model, n, m = self.model, self.model.n_tubes, self.intervals
+        nz = self.variables.nz
+        za, zb = ca.SX.sym("z_a", nz), ca.SX.sym("z_b", nz)
+        v = ca.SX.sym("v", 2 * n)
+        p_global = ca.SX.sym("p_global", self.parameters.n_global)
+        G = self.parameters.split_global(p_global)
+        unit, lam = G["unit"], G["weights"]
+        J3 = obj.rate_regularisation(v, n, m, unit)
+        if self.volume_measure == VolumeMeasure.SWEPT_AREA:
+            ra, rb = (model.backbone_expressions(ca.reshape(z_[2 * n:], model.nx, model.n_nodes),
+                                                 z_[:2 * n], model.params)["r"] for z_ in (za, zb))
+            swept = obj.swept_area_between(ra, rb, unit, AREA_SMOOTHING)
+        else:
+            swept = ca.SX(0)
+        f = lam[2] * swept + lam[3] * J3
+        outputs = ca.cse([f, swept, J3])
+        return ca.Function("ocp_interval", [za, zb, v, p_global], outputs)
+
+    # ---- assembly of the derivatives ---------------------------------------------------------------
+
+    def _rate_jacobian(self) -> ca.DM:
+        """Constant Jacobian of the central differences (18): v_k - m (y_{k+1} - y_k) = 0."""
+        L, m = self.variables, self.intervals
+        nc = L.n_controls
+        rows, cols, vals = [], [], []
+        for k in range(m):
+            for i in range(nc):
+                row = k * nc + i
+                rows += [row, row, row]
+                cols += [L.n_z + k * nc + i, (k + 1) * L.nz + i, k * L.nz + i]
+                vals += [1.0, -m, m]
+        return ca.DM.triplet(rows, cols, ca.DM(vals), m * nc, L.size)
+
+    def _gradient(self, node, interval, node_args, interval_args):
+        """grad f: node gradients on z_k, interval gradients added to z_k, z_{k+1} and v_k."""
+        nz, m = self.variables.nz, self.intervals
+        z = node.sx_in(0)
+        node_grad = ca.Function("ocp_node_grad", node.sx_in(),
+                                [ca.gradient(node(*node.sx_in())[0], z)])
+        za, zb, v = interval.sx_in(0), interval.sx_in(1), interval.sx_in(2)
+        f_int = interval(*interval.sx_in())[0]
+        interval_grad = ca.Function("ocp_interval_grad", interval.sx_in(),
+                                    [ca.gradient(f_int, za), ca.gradient(f_int, zb), ca.gradient(f_int, v)])
+        G = node_grad.map(m + 1)(*node_args)
+        Ga, Gb, Gv = interval_grad.map(m)(*interval_args)
+        zero = ca.MX(nz, 1)
+        G = G + ca.horzcat(Ga, zero) + ca.horzcat(zero, Gb)
+        return ca.vertcat(ca.vec(G), ca.vec(Gv))
+
+    def _jacobian(self, node, node_args, rate_jacobian):
+        """Jacobian of g: block diagonal over the nodes, then the constant rate rows."""
+        m, L = self.intervals, self.variables
+        node_jac = ca.Function("ocp_node_jac", node.sx_in(),
+                               [ca.jacobian(node(*node.sx_in())[1], node.sx_in(0))])
+        blocks = ca.horzsplit(node_jac.map(m + 1)(*node_args), L.nz)
+        node_rows = ca.horzcat(ca.diagcat(*blocks), ca.MX(self.n_node_rows * (m + 1), L.size - L.n_z))
+        return ca.vertcat(node_rows, rate_jacobian)
+
+    def _hessian(self, node, interval, node_args, interval_args, lam_f, mu_nodes):
+        """Hessian of the Lagrangian lam_f f + lam_g . g: block tridiagonal in the stages (the
+        intervals couple z_k and z_{k+1}), block diagonal in v; the rate rows are linear."""
+        m, L = self.intervals, self.variables
+        nz = L.nz
+        sigma, mu = ca.SX.sym("sigma"), ca.SX.sym("mu", self.n_node_rows)
+        z = node.sx_in(0)
+        f_node, g_node = node(*node.sx_in())[:2]
+        node_hess = ca.Function("ocp_node_hess", node.sx_in() + [sigma, mu],
+                                [ca.cse(ca.hessian(sigma * f_node + ca.dot(mu, g_node), z)[0])])
+        u = ca.vertcat(*interval.sx_in()[:3])
+        f_int = interval(*interval.sx_in())[0]
+        H_int = ca.cse(ca.hessian(sigma * f_int, u)[0])
+        parts = ca.Function("ocp_interval_hess", interval.sx_in() + [sigma],
+                            [H_int[:nz, :nz], H_int[:nz, nz:2 * nz], H_int[nz:2 * nz, nz:2 * nz],
+                             H_int[2 * nz:, 2 * nz:]])
+        Hn = ca.horzsplit(node_hess.map(m + 1)(*node_args, lam_f, mu_nodes), nz)
+        Haa, Hab, Hbb, Hvv = (ca.horzsplit(H, H.size1())
+                              for H in parts.map(m)(*interval_args, lam_f))
+        zero = ca.MX(nz, nz)
+        rows = []
+        for k in range(m + 1):
+            diagonal = Hn[k] + (Haa[k] if k < m else 0) + (Hbb[k - 1] if k > 0 else 0)
+            rows.append(ca.horzcat(*([zero] * k), diagonal, *([Hab[k]] if k < m else []),
+                                   *([zero] * max(0, m - k - 1))))
+        H_z = ca.vertcat(*rows)
+        return ca.diagcat(H_z, ca.diagcat(*Hvv))

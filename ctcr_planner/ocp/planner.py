@@ -1,0 +1,393 @@
+"""The planner: build the NLP of (17) once, solve many requests with IPOPT, verify every answer.
+
+Usage::
+
+    from ctcr_planner.model import load_robot
+    from ctcr_planner.ocp import Planner, PlannerOptions, PlanProblem, Weights
+
+    planner = Planner(load_robot("config/robots/table1.yaml"), intervals=10)
+    result = planner.solve(problem)                               # cold start
+    result2 = planner.solve(problem2, warm_start=result)          # same built NLP, warm start
+    result3 = planner.solve(problem, callback=on_iteration, time_limit=0.5)
+
+``Planner.solve(problem, warm_start=None, callback=None, time_limit=None) -> PlanResult`` never
+raises for a bad request: it returns status INVALID_REQUEST with the reason. The callback receives
+a :class:`SolveProgress` after every IPOPT iteration; returning True (or PlanStatus.CANCELLED)
+stops the solve with CANCELLED, returning PlanStatus.PREEMPTED stops it with PREEMPTED.
+
+One NLP (and its two IPOPT instances, cold and warm start) is built per J2 measure and, for the FTL
+deviation (13), per reference y_FTL; all other request data are NLP parameters or bounds.
+
+Time limit: IPOPT's own ``max_wall_time`` is fixed when the solver is built, so the per-request
+limit is checked in IPOPT's intermediate callback (the same per-iteration granularity as
+``max_wall_time``); ``PlannerOptions.max_wall_time`` remains IPOPT's hard backstop.
+
+Verification: after IPOPT converges, the stand-alone forward kinematics ``model.solve`` is run at
+every node from the NLP's state; if it fails or its backbone differs from the NLP's by more than
+``verification_tolerance`` the result is SOLVER_ERROR, never a silent plan.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from ctcr_planner.model import KinematicsError, KinematicsModel, Robot
+from ctcr_planner.model.equations import directors
+
+from .grid import resample_directions, resample_in_time, time_nodes
+from .nlp import TranscribedOcp
+from .problem import InvalidProblem, OrientationMode, PlanProblem, VolumeMeasure, validate_problem
+from .result import PlanResult, PlanStatus, SolveProgress, SolverState
+
+# IPOPT settings, chosen by measurement on the section 6 examples (bench/ocp.py, closing note).
+# tol / constr_viol_tol: the BVP residuals are in m and rad, so the default constr_viol_tol of 1e-4
+# would leave the robot visibly off its equilibrium; 1e-10 gives node states that the stand-alone
+# forward kinematics reproduces to ~1e-10 m. mu_strategy adaptive: 12-15 iterations on 6.1 where
+# the monotone (Fiacco-McCormick) rule needs 16-18, and up to 256 for lambda2 = 200.
+IPOPT_OPTIONS = {
+    "tol": 1e-8,
+    "constr_viol_tol": 1e-10,
+    "acceptable_tol": 1e-6,
+    "mu_strategy": "adaptive",
+    "linear_solver": "mumps",
+    "hessian_approximation": "exact",
+    "print_level": 0,
+    "sb": "yes",
+}
+# Warm start from a previous primal-dual point: start close to the central path.
+IPOPT_WARM_START_OPTIONS = {
+    "warm_start_init_point": "yes",
+    "mu_init": 1e-6,
+    "warm_start_bound_push": 1e-9,
+    "warm_start_slack_bound_push": 1e-9,
+    "warm_start_mult_bound_push": 1e-9,
+}
+
+
+@dataclass
+class PlannerOptions:
+    """Numerical options of a :class:`Planner`.
+
+    intervals_per_segment, substeps: the kinematics discretisation (``KinematicsModel`` options).
+    One shooting interval of 4 RK4 steps per segment keeps the tip within ~1e-7 m of the converged
+    BVP solution on the Table 1 robot while halving the NLP size of the model's default.
+    max_iterations, max_wall_time: IPOPT limits; time_limit: default per-request wall-clock limit.
+    verification_tolerance [m]: allowed backbone mismatch between the NLP and forward kinematics.
+    ipopt: extra IPOPT options overriding :data:`IPOPT_OPTIONS`.
+    """
+
+    intervals_per_segment: int = 1
+    substeps: int = 4
+    max_iterations: int = 1000
+    max_wall_time: float = 600.0
+    time_limit: float = 60.0
+    verification_tolerance: float = 1e-7
+    ipopt: dict = field(default_factory=dict)
+
+
+class _IterationMonitor(ca.Callback):
+    """IPOPT intermediate callback: reports progress and requests a stop (time limit or caller)."""
+
+    def __init__(self, name: str, nx: int, ng: int, np_: int):
+        ca.Callback.__init__(self)
+        self._sizes = {"x": nx, "lam_x": nx, "g": ng, "lam_g": ng, "f": 1, "lam_p": np_}
+        self.begin(None, np.zeros(ng), np.zeros(ng), np.inf)
+        self.construct(name, {})
+
+    def begin(self, callback, lbg, ubg, deadline):
+        self.callback, self.lbg, self.ubg, self.deadline = callback, lbg, ubg, deadline
+        self.iteration, self.stop_status, self.start = -1, None, time.perf_counter()
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "stop"
+
+    def get_sparsity_in(self, i):
+        size = self._sizes[ca.nlpsol_out(i)]
+        return ca.Sparsity.dense(size, 1) if size else ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        self.iteration += 1
+        elapsed = time.perf_counter() - self.start
+        if elapsed > self.deadline:
+            self.stop_status = PlanStatus.TIME_LIMIT
+            return [1]
+        if self.callback is not None:
+            g = np.asarray(arg[ca.nlpsol_out().index("g")]).ravel()
+            violation = float(np.max(np.maximum(self.lbg - g, g - self.ubg), initial=0.0))
+            objective = float(arg[ca.nlpsol_out().index("f")])
+            answer = self.callback(SolveProgress(self.iteration, objective, violation, elapsed))
+            if answer:
+                self.stop_status = (answer if isinstance(answer, PlanStatus)
+                                    and answer in (PlanStatus.PREEMPTED, PlanStatus.CANCELLED)
+                                    else PlanStatus.CANCELLED)
+                return [1]
+        return [0]
+
+
+class _BuiltNlp:
+    """One transcribed NLP with its cold- and warm-start IPOPT instances and its monitor."""
+
+    def __init__(self, model: KinematicsModel, intervals: int, measure: VolumeMeasure,
+                 reference, options: PlannerOptions, key: tuple):
+        self.key = key
+        self.ocp = TranscribedOcp(model, intervals, measure, reference)
+        self.monitor = _IterationMonitor(f"monitor_{id(self)}", self.ocp.variables.size,
+                                         self.ocp.n_g, self.ocp.parameters.size)
+        base = {**IPOPT_OPTIONS, "max_iter": options.max_iterations,
+                "max_wall_time": options.max_wall_time, **options.ipopt}
+        common = {**self.ocp.derivatives, "print_time": False, "iteration_callback": self.monitor}
+        self.cold = ca.nlpsol("ocp_cold", "ipopt", self.ocp.nlp,
+                              {**common, "ipopt": base})
+        self.warm = ca.nlpsol("ocp_warm", "ipopt", self.ocp.nlp,
+                              {**common, "ipopt": {**base, **IPOPT_WARM_START_OPTIONS}})
+
+
+class Planner:
+    """Optimal-control planner for one robot and m pseudo-time intervals (section 5).
+
+    ``Planner(robot, intervals=10, options=None)``; ``solve(problem, warm_start=None,
+    callback=None, time_limit=None) -> PlanResult``. ``model`` is the KinematicsModel used both
+    in the NLP and for the verification; ``build_count`` counts NLP builds (cache misses).
+    """
+
+    def __init__(self, robot: Robot, intervals: int = 10, options: PlannerOptions | None = None):
+        if isinstance(intervals, bool) or not isinstance(intervals, (int, np.integer)) or intervals < 1:
+            raise ValueError(f"intervals (m) must be an integer >= 1, got {intervals!r}")
+        self.robot = robot
+        self.intervals = int(intervals)
+        self.options = options or PlannerOptions()
+        self.model = KinematicsModel(robot, intervals_per_segment=self.options.intervals_per_segment,
+                                     substeps=self.options.substeps)
+        self._built: dict[tuple, _BuiltNlp] = {}
+        self.build_count = 0
+        Xs, ys = ca.SX.sym("X", self.model.nx, self.model.n_nodes), ca.SX.sym("y", 2 * robot.n_tubes)
+        self._backbone_positions = ca.Function(
+            "backbone_positions", [Xs, ys], [self.model.backbone_expressions(Xs, ys)["r"]])
+
+    # ---- public ----------------------------------------------------------------------------------
+
+    def solve(self, problem: PlanProblem, warm_start: PlanResult | None = None, callback=None,
+              time_limit: float | None = None) -> PlanResult:
+        """Solve one request; see the module docstring for statuses, callback and warm start."""
+        start = time.perf_counter()
+        try:
+            problem = validate_problem(problem, self.robot, self.intervals)
+            initial = self._initial_backbone(problem)
+            limit = self._time_limit(time_limit)
+            built = self.built_nlp(problem)
+            state = self._warm_state(warm_start, built)
+        except InvalidProblem as exc:
+            return PlanResult(PlanStatus.INVALID_REQUEST, str(exc), request_id=str(problem.request_id),
+                              length_unit=float(getattr(problem, "length_unit", 1.0) or 1.0))
+        result = self._run(built, problem, initial, state, callback, limit)
+        result.message += f" (total {time.perf_counter() - start:.3f} s incl. verification)"
+        return result
+
+    def built_nlp(self, problem: PlanProblem) -> _BuiltNlp:
+        """The built NLP for the problem's structure (built on first use, then cached)."""
+        measure = VolumeMeasure(problem.volume_measure)
+        reference = (None if measure != VolumeMeasure.FTL_DEVIATION or problem.reference_controls is None
+                     else tuple(np.asarray(problem.reference_controls, float)))
+        key = (self.intervals, measure, reference)
+        if key not in self._built:
+            self._built[key] = _BuiltNlp(self.model, self.intervals, measure, reference, self.options, key)
+            self.build_count += 1
+        return self._built[key]
+
+    # ---- steps of a solve --------------------------------------------------------------------------
+
+    def _time_limit(self, time_limit) -> float:
+        limit = self.options.time_limit if time_limit is None else time_limit
+        try:
+            limit = float(limit)
+        except (TypeError, ValueError) as exc:
+            raise InvalidProblem(f"time_limit must be a number of seconds, got {time_limit!r}") from exc
+        if not limit > 0 or np.isnan(limit):
+            raise InvalidProblem(f"time_limit must be > 0 s, got {limit}")
+        return limit
+
+    def _initial_backbone(self, problem: PlanProblem):
+        try:
+            initial = self.model.solve(problem.initial_controls)
+        except KinematicsError as exc:
+            raise InvalidProblem(f"initial_controls: no equilibrium found ({exc})") from exc
+        if problem.cone_half_angle > 0:
+            angle = _angle(initial.tip_tangent, problem.cone_axis)
+            if angle > problem.cone_half_angle:
+                raise InvalidProblem(
+                    f"the initial tip tangent is {np.degrees(angle):.3f} deg from cone_axis, outside "
+                    f"the cone of half angle {np.degrees(problem.cone_half_angle):.3f} deg (16)")
+        return initial
+
+    def _warm_state(self, warm_start, built: _BuiltNlp) -> SolverState | None:
+        if warm_start is None:
+            return None
+        state = getattr(warm_start, "solver_state", None)
+        if state is None:
+            raise InvalidProblem("warm_start: the given result carries no solver state")
+        if state.key[:2] != built.key[:2]:
+            raise InvalidProblem(f"warm_start: result of another NLP (m, J2 measure) = {state.key[:2]}, "
+                                 f"this request needs {built.key[:2]}")
+        return state
+
+    def _parameters(self, built: _BuiltNlp, problem: PlanProblem) -> np.ndarray:
+        m, w = self.intervals, problem.weights
+        mode = OrientationMode(problem.orientation_mode)
+        nodes = m + 1
+        path = (np.zeros((nodes, 3)) if problem.path_positions is None
+                else resample_in_time(problem.path_positions, m))
+        tangents = (np.zeros((nodes, 3)) if problem.path_tangents is None
+                    else resample_directions(problem.path_tangents, m))
+        values = {
+            "weights": [w.lambda0, w.lambda1, w.lambda2, w.lambda3],
+            "path_orientation_weight": w.orientation,
+            "quaternion_weight": w.orientation if mode == OrientationMode.FULL else 0.0,
+            "tangent_weight": w.orientation if mode == OrientationMode.TANGENT else 0.0,
+            "unit": problem.length_unit,
+            "target_position": problem.target_position,
+        }
+        if mode == OrientationMode.FULL:
+            values["target_quaternion"] = problem.target_quaternion
+        if mode == OrientationMode.TANGENT:
+            values["target_tangent"] = problem.target_tangent
+        if problem.cone_half_angle > 0:
+            values["cone_axis"] = problem.cone_axis
+        return built.ocp.parameters.pack(values, path, tangents)
+
+    def _bounds(self, built: _BuiltNlp, problem: PlanProblem):
+        """lbx, ubx (y(t_0) fixed, L >= 0) and lbg, ubg (BVP = 0, (9), (16) off at node 0, (18) = 0)."""
+        ocp, m, n = built.ocp, self.intervals, self.robot.n_tubes
+        V = ocp.variables
+        lbx, ubx = np.full(V.size, -np.inf), np.full(V.size, np.inf)
+        for k in range(1, m + 1):
+            lbx[V.controls_index(k).start:V.controls_index(k).start + n] = 0.0
+        lbx[V.controls_index(0)] = ubx[V.controls_index(0)] = problem.initial_controls
+        node_lb, node_ub = np.zeros(ocp.n_node_rows), np.zeros(ocp.n_node_rows)
+        node_lb[ocp.rows["lengths"]], node_ub[ocp.rows["lengths"]] = -np.inf, ocp.max_tube_lengths
+        node_lb[ocp.rows["cone"]] = (np.cos(problem.cone_half_angle) if problem.cone_half_angle > 0
+                                     else -np.inf)
+        node_ub[ocp.rows["cone"]] = np.inf
+        first_lb, first_ub = node_lb.copy(), node_ub.copy()
+        first_lb[ocp.rows["residual"].stop:], first_ub[ocp.rows["residual"].stop:] = -np.inf, np.inf
+        rates = np.zeros(ocp.rate_rows.stop - ocp.rate_rows.start)
+        lbg = np.concatenate([first_lb, np.tile(node_lb, m), rates])
+        ubg = np.concatenate([first_ub, np.tile(node_ub, m), rates])
+        return lbx, ubx, lbg, ubg
+
+    def _run(self, built: _BuiltNlp, problem: PlanProblem, initial, state, callback, limit) -> PlanResult:
+        ocp, m = built.ocp, self.intervals
+        p = self._parameters(built, problem)
+        lbx, ubx, lbg, ubg = self._bounds(built, problem)
+        if state is None:
+            solver = built.cold
+            y0 = problem.initial_controls
+            args = {"x0": ocp.variables.pack(np.tile(y0[:, None], (1, m + 1)),
+                                             np.zeros((y0.size, m)), [initial.X] * (m + 1))}
+        else:
+            solver = built.warm
+            args = {"x0": state.w, "lam_x0": state.lam_x, "lam_g0": state.lam_g}
+        built.monitor.begin(callback, lbg, ubg, limit)
+        tic = time.perf_counter()
+        solution = solver(p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **args)
+        solve_time = time.perf_counter() - tic
+        stats = solver.stats()
+        w = np.asarray(solution["x"]).ravel()
+        result = self._result(built, problem, p, w, stats, solve_time)
+        result.solver_state = SolverState(built.key, w, np.asarray(solution["lam_x"]).ravel(),
+                                          np.asarray(solution["lam_g"]).ravel())
+        states = ocp.variables.unpack(w)[2]
+        return self._classify(result, states, stats["return_status"], built.monitor.stop_status,
+                              problem, limit)
+
+    def _result(self, built: _BuiltNlp, problem: PlanProblem, p, w, stats, solve_time) -> PlanResult:
+        ocp = built.ocp
+        J, M1, J1, J2, J3 = (float(v) for v in ocp.terms(w, p))
+        if problem.path_positions is None:
+            J1 = 0.0
+        if problem.volume_measure == VolumeMeasure.FTL_DEVIATION and problem.reference_controls is None:
+            J2 = float("nan")
+        Y, V, _ = ocp.variables.unpack(w)
+        # IPOPT relaxes bounds by ~1e-8 relative (bound_relax_factor): project L >= 0 (9) exactly.
+        Y[:self.robot.n_tubes] = np.maximum(Y[:self.robot.n_tubes], 0.0)
+        tip_r, tip_d3 = (np.asarray(v) for v in ocp.tips(w, p))
+        return PlanResult(
+            status=PlanStatus.SOLVER_ERROR, message="", request_id=problem.request_id,
+            objective=J, M1=M1, J1=J1, J2=J2, J3=J3,
+            tip_position_error=float(np.linalg.norm(tip_r[:, -1] - problem.target_position)),
+            tip_tangent_error=_tangent_error(problem, tip_d3[:, -1]),
+            iterations=int(stats["iter_count"]), solve_time=solve_time,
+            times=time_nodes(self.intervals), controls=Y.T.copy(), rates=V.T.copy(),
+            length_unit=problem.length_unit, backbones=None)
+
+    def _classify(self, result: PlanResult, states: list, return_status: str, stop_status, problem,
+                  limit) -> PlanResult:
+        if return_status == "User_Requested_Stop" and stop_status is not None:
+            result.status = stop_status
+            result.message = {PlanStatus.TIME_LIMIT: f"time limit of {limit:g} s reached; controls are "
+                                                     "the last iterate, not a verified plan",
+                              PlanStatus.CANCELLED: "stopped on request (cancelled)",
+                              PlanStatus.PREEMPTED: "stopped on request (preempted)"}[stop_status]
+            return result
+        if return_status == "Maximum_WallTime_Exceeded":
+            result.status, result.message = PlanStatus.TIME_LIMIT, "IPOPT max_wall_time reached"
+            return result
+        if return_status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+            result.status, result.message = PlanStatus.SOLVER_ERROR, f"IPOPT: {return_status}"
+            return result
+        try:
+            result.backbones = self._verified_backbones(result, states)
+        except KinematicsError as exc:
+            result.status, result.message = PlanStatus.SOLVER_ERROR, f"verification failed: {exc}"
+            return result
+        if problem.weights.lambda0 > 0 and result.tip_position_error > problem.position_tolerance:
+            result.status = PlanStatus.UNREACHABLE
+            result.message = (f"target not reached: the tip ends {1e3 * result.tip_position_error:.3f} mm "
+                              f"from r_tar (tolerance {1e3 * problem.position_tolerance:.3f} mm); this is "
+                              f"the best reachable plan for these weights (IPOPT: {return_status})")
+        else:
+            result.status, result.message = PlanStatus.SUCCEEDED, f"IPOPT: {return_status}"
+        return result
+
+    def _verified_backbones(self, result: PlanResult, states: list) -> list:
+        """Forward kinematics at every node from the NLP state; raises KinematicsError on mismatch."""
+        backbones = []
+        for k, (y, Xk) in enumerate(zip(result.controls, states)):
+            backbone = self.model.solve(y, X0=Xk)
+            nlp_positions = np.asarray(self._backbone_positions(Xk, y)).T
+            mismatch = float(np.abs(backbone.r - nlp_positions).max())
+            if not mismatch <= self.options.verification_tolerance:
+                raise KinematicsError(
+                    f"at t_{k} = {result.times[k]:.3f} the NLP backbone is {mismatch:.3g} m from the "
+                    f"forward-kinematics equilibrium (tolerance {self.options.verification_tolerance:g} m)")
+            backbones.append(backbone)
+        return backbones
+
+
+def _angle(a, b) -> float:
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return float(np.arctan2(np.linalg.norm(np.cross(a, b)), np.dot(a, b)))
+
+
+def _tangent_error(problem: PlanProblem, tip_tangent) -> float:
+    """Angle [rad] between d3(y(1), l_1) and the targeted tangent (0 without one)."""
+    mode = OrientationMode(problem.orientation_mode)
+    if mode == OrientationMode.TANGENT:
+        return _angle(tip_tangent, problem.target_tangent)
+    if mode == OrientationMode.FULL:
+        return _angle(tip_tangent, np.asarray(directors(problem.target_quaternion)[2]).ravel())
+    if problem.path_tangents is not None:
+        return _angle(tip_tangent, np.atleast_2d(problem.path_tangents)[-1])
+    return 0.0
