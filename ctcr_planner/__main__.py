@@ -4,12 +4,14 @@ import argparse
 import sys
 
 from ctcr_planner.model.cli import add_fk_parser
+from ctcr_planner.ocp.cli import add_parsers as add_ocp_parsers
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m ctcr_planner")
     sub = parser.add_subparsers(dest="verb", required=True)
     add_fk_parser(sub)
+    add_ocp_parsers(sub)
     args = parser.parse_args(argv)
     return args.func(args)
 

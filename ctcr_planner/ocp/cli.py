@@ -1,0 +1,111 @@
+"""The ``plan`` and ``paper-tables`` verbs of ``python -m ctcr_planner``.
+
+``plan EXAMPLE.yaml [--set key=value ...] [--json]`` solves one example problem and prints the
+result (exit status 0 with a plan, SUCCEEDED or UNREACHABLE; 1 otherwise).
+``paper-tables`` re-solves the section 6.1 examples for the lambda2 values of the paper's Tables 2
+and 3 and prints the paper's values next to this implementation's.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+from .examples import EXAMPLES_DIR, load_example
+from .planner import Planner
+from .problem import InvalidProblem
+
+PAPER_TABLE_FILES = ("6_1_ftl_deviation.yaml", "6_1_swept_area.yaml")
+
+CONVENTIONS = """\
+Conventions behind our values (the paper leaves them open, paper-notes note 11):
+  * lengths in units of 0.1 m (note 10); M1, J2 in (0.1 m)^2, J3 in (0.1 m or rad)^2 per pseudo-time;
+  * J3 = int |v|^2 dt = (1/m) sum_k |v_k+1/2|^2 (the 1/m of the trapezoid included);
+  * J2 (13): inner integral int_0^l1(t) d ds not normalised by l1, distance smoothed
+    sqrt(d^2 + eps^2) - eps with eps = 1e-4 (0.1 m); trapezoid in s over the backbone samples;
+  * J2 (15): area of the surface swept by the backbone, |d_s r x d_t r| integrated over
+    quadrilaterals between consecutive nodes (smoothed with eps = 1e-6 (0.1 m)^2);
+  * sign of eq. (5) as in note 3; m = 10 intervals; one local optimum from the paper's initial guess.
+The trends of the tables (J2 falls and J rises with lambda2) are reproduced; the absolute values are
+not (note 11: Table 3 is not self-consistent, and J3's scaling changes J by a large factor)."""
+
+
+def add_parsers(subparsers) -> None:
+    """Register ``plan`` and ``paper-tables`` on an argparse subparsers object."""
+    plan = subparsers.add_parser("plan", help="solve an example problem (config/examples/*.yaml)")
+    plan.add_argument("example", help="example YAML file")
+    plan.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                      help="override a key of the file (YAML value); weights: lambda0..lambda3, lambda")
+    plan.add_argument("--json", action="store_true", help="print the result as JSON")
+    plan.set_defaults(func=run_plan)
+    tables = subparsers.add_parser("paper-tables", help="the paper's Tables 2 and 3 next to ours")
+    tables.set_defaults(func=run_paper_tables)
+
+
+def _json_safe(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, list):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    return value
+
+
+def run_plan(args) -> int:
+    try:
+        example = load_example(args.example, args.set)
+    except (OSError, KeyError, ValueError) as exc:
+        print(f"error: {args.example}: {exc}", file=sys.stderr)
+        return 1
+    result = Planner(example.robot, example.intervals).solve(example.problem)
+    summary = result.summary()
+    if args.json:
+        print(json.dumps(_json_safe(summary)))
+    else:
+        print(f"{example.name}: {summary['status']}: {summary['message']}")
+        for key in ("objective", "M1", "J1", "J2", "J3", "tip_position_error", "tip_tangent_error_deg",
+                    "iterations", "solve_time_s"):
+            print(f"  {key:22s} {summary[key]}")
+        print(f"  y(t_k) [L (m), theta (rad)]:")
+        for t, y in zip(summary["t"], summary["y"]):
+            print(f"    t = {t:.2f}  " + " ".join(f"{v:9.5f}" for v in y))
+    return 0 if result.status.has_plan else 1
+
+
+def paper_table_rows(file_name: str):
+    """(example data, [(lambda2, paper J2, paper J, our result)]) for one section 6.1 file."""
+    path = EXAMPLES_DIR / file_name
+    base = load_example(path)
+    planner = Planner(base.robot, base.intervals)
+    rows, previous = [], None
+    for lambda2, paper_J2, paper_J in base.data["paper_table"]["rows"]:
+        example = load_example(path, [f"lambda2={lambda2}"])
+        result = planner.solve(example.problem, warm_start=previous)
+        if not result.status.has_plan:
+            result = planner.solve(example.problem)
+        previous = result if result.status.has_plan else None
+        rows.append((lambda2, paper_J2, paper_J, result))
+    return base.data, rows
+
+
+def run_paper_tables(args) -> int:
+    ok = True
+    for file_name in PAPER_TABLE_FILES:
+        try:
+            data, rows = paper_table_rows(file_name)
+        except (InvalidProblem, OSError, KeyError, ValueError) as exc:
+            print(f"error: {file_name}: {exc}", file=sys.stderr)
+            return 1
+        print(data["paper_table"]["caption"] + f"  [{file_name}]")
+        print(f"{'lambda2':>8} | {'J2 paper':>9} {'J2 ours':>9} | {'J paper':>9} {'J ours':>9} | "
+              f"{'tip err mm':>10} {'iter':>5} {'time s':>7}  status")
+        for lambda2, paper_J2, paper_J, r in rows:
+            ok &= r.status.has_plan
+            print(f"{lambda2:>8g} | {paper_J2:9.4f} {r.J2:9.4f} | {paper_J:9.4f} {r.objective:9.4f} | "
+                  f"{1e3 * r.tip_position_error:10.3f} {r.iterations:5d} {r.solve_time:7.3f}  "
+                  f"{r.status.name}")
+        print()
+    print(CONVENTIONS)
+    return 0 if ok else 1
