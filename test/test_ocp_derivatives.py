@@ -1,0 +1,77 @@
+"""Exact NLP derivatives (assembled block gradients, Jacobians, Hessians) against finite differences."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from ctcr_planner.model import KinematicsModel, load_robot
+from ctcr_planner.ocp import VolumeMeasure
+from ctcr_planner.ocp.nlp import TranscribedOcp
+
+ROBOT = load_robot("config/robots/table1.yaml")
+MODEL = KinematicsModel(ROBOT, intervals_per_segment=1, substeps=4)
+Y_FTL = np.array([0.04, 0.06, 0.05, 0.5, 0.5 + np.pi, 0.5 + np.pi])
+
+
+def random_point(ocp: TranscribedOcp, rng):
+    """A random (w, p) near feasible robots: lengths in bounds, states near their equilibria."""
+    m, n = ocp.intervals, ROBOT.n_tubes
+    Y = np.vstack([rng.uniform(0.02, 0.05, (n, m + 1)), rng.uniform(-np.pi, np.pi, (n, m + 1))])
+    X = [MODEL.solve(y).X + 1e-3 * rng.standard_normal((MODEL.nx, MODEL.n_nodes)) for y in Y.T]
+    w = ocp.variables.pack(Y, rng.standard_normal((2 * n, m)), X)
+    tangents = rng.standard_normal((m + 1, 3))
+    p = ocp.parameters.pack(
+        {"weights": [400, 7, 50, 5], "path_orientation_weight": 0.3, "quaternion_weight": 0.2,
+         "tangent_weight": 0.4, "unit": 0.1, "target_position": [-0.04, 0.0, 0.1],
+         "target_quaternion": [0.1, 0.2, 0.3, 0.927], "target_tangent": [0.0, 0.6, 0.8],
+         "cone_axis": [0.0, 0.0, 1.0]},
+        rng.uniform(-0.05, 0.1, (m + 1, 3)), tangents / np.linalg.norm(tangents, axis=1, keepdims=True))
+    return w, p
+
+
+def central_differences(fun, w, h):
+    columns = []
+    for i in range(w.size):
+        e = np.zeros_like(w)
+        e[i] = h
+        columns.append((np.asarray(fun(w + e)).ravel() - np.asarray(fun(w - e)).ravel()) / (2 * h))
+    return np.column_stack(columns)
+
+
+@pytest.fixture(scope="module", params=[VolumeMeasure.FTL_DEVIATION, VolumeMeasure.SWEPT_AREA],
+                ids=["ftl_deviation", "swept_area"])
+def ocp(request):
+    return TranscribedOcp(MODEL, 2, request.param, Y_FTL)
+
+
+def test_gradient_matches_finite_differences(ocp):
+    w, p = random_point(ocp, np.random.default_rng(1))
+    f = ca.Function("f", [ocp.nlp["x"], ocp.nlp["p"]], [ocp.nlp["f"]])
+    exact = np.asarray(ocp.derivatives["grad_f"](w, p)[1]).ravel()
+    fd = central_differences(lambda x: f(x, p), w, 1e-6).ravel()
+    assert np.abs(exact).max() > 1.0   # not trivially zero
+    assert np.abs(exact - fd).max() <= 1e-5 * max(1.0, np.abs(exact).max())
+
+
+def test_constraint_jacobian_matches_finite_differences(ocp):
+    w, p = random_point(ocp, np.random.default_rng(2))
+    g = ca.Function("g", [ocp.nlp["x"], ocp.nlp["p"]], [ocp.nlp["g"]])
+    exact = np.asarray(ca.DM(ocp.derivatives["jac_g"](w, p)[1]))
+    fd = central_differences(lambda x: g(x, p), w, 1e-6)
+    assert np.abs(exact - fd).max() <= 1e-6 * max(1.0, np.abs(exact).max())
+
+
+def test_lagrangian_hessian_matches_finite_differences_of_the_gradient(ocp):
+    rng = np.random.default_rng(3)
+    w, p = random_point(ocp, rng)
+    lam_f, lam_g = 0.7, rng.standard_normal(ocp.n_g)
+    grad_f, jac_g = ocp.derivatives["grad_f"], ocp.derivatives["jac_g"]
+
+    def lagrangian_gradient(x):
+        return (lam_f * np.asarray(grad_f(x, p)[1]).ravel()
+                + np.asarray(ca.DM(jac_g(x, p)[1])).T @ lam_g)
+
+    upper = np.asarray(ca.DM(ocp.derivatives["hess_lag"](w, p, lam_f, lam_g)))
+    exact = upper + np.triu(upper, 1).T
+    fd = central_differences(lagrangian_gradient, w, 1e-6)
+    assert np.abs(exact - fd).max() <= 1e-5 * max(1.0, np.abs(exact).max())
