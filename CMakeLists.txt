@@ -36,7 +36,8 @@ ctcr_drop_source_prefixed_interface_dirs(${PROJECT_NAME}__rosidl_generator_py)
 install(DIRECTORY ctcr_planner/
   DESTINATION "${PYTHON_INSTALL_DIR}/${PROJECT_NAME}"
   PATTERN "__pycache__" EXCLUDE
-  PATTERN "*.pyc" EXCLUDE)
+  PATTERN "*.pyc" EXCLUDE
+  PATTERN ".*" EXCLUDE)
 
 # ros2 run looks for executables in lib/<package>/.
 find_package(Python3 REQUIRED COMPONENTS Interpreter)

@@ -10,7 +10,7 @@ CTCR_VENV="${CTCR_VENV:-$CTCR_ROOT/.venv}"
 CTCR_PYTHON="${CTCR_PYTHON:-python3}"
 
 ctcr_hash() {  # content hash of the given files and directories (sorted, deterministic)
-  (cd "$CTCR_ROOT" && find "$@" -type f ! -path '*/__pycache__/*' ! -name '*.pyc' -print0 2>/dev/null \
+  (cd "$CTCR_ROOT" && find "$@" -type f ! -path '*/__pycache__/*' ! -name '*.pyc' ! -name '.*' -print0 2>/dev/null \
     | LC_ALL=C sort -z | xargs -0 sha256sum | sha256sum | cut -d' ' -f1)
 }
 
@@ -42,7 +42,9 @@ ctcr_setup() {
   fi
 }
 
-ctcr_setup || { echo "[env] set-up failed" >&2; return 1 2>/dev/null || exit 1; }
+# One set-up at a time (several shells or test workers may source this at once).
+( flock -w 900 9 || { echo "[env] timed out waiting for $CTCR_VENV.lock" >&2; exit 1; }; ctcr_setup ) 9>"$CTCR_VENV.lock" \
+  || { echo "[env] set-up failed" >&2; return 1 2>/dev/null || exit 1; }
 export VIRTUAL_ENV="$CTCR_VENV"
 export PATH="$CTCR_VENV/bin:$PATH"
 export AMENT_PREFIX_PATH="$CTCR_VENV"
