@@ -1,0 +1,130 @@
+"""What the nodes share: declared-parameter tables, the ``--help`` text, robot files, ``main``.
+
+Each node lists its parameters once as :class:`ParamSpec` entries; the same table declares them
+(with a ParameterDescriptor: description, range, read-only) and renders the ``--help`` text, so
+the two cannot drift apart.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import rclpy
+from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
+
+PACKAGE = "ctcr_planner"
+DEFAULT_ROBOT_FILE = "robots/table1.yaml"
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One declared parameter: name, default (its type is the parameter's type), description,
+    optional numeric range (from, to), allowed string values, and whether it is read-only."""
+
+    name: str
+    default: object
+    description: str
+    value_range: tuple[float, float] | None = None
+    choices: tuple[str, ...] = ()
+    read_only: bool = False
+
+    def descriptor(self) -> ParameterDescriptor:
+        descriptor = ParameterDescriptor(name=self.name, description=self.description,
+                                         read_only=self.read_only)
+        if self.choices:
+            descriptor.additional_constraints = "one of: " + ", ".join(self.choices)
+        if self.value_range is not None:
+            low, high = self.value_range
+            if isinstance(self.default, int):
+                descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high))]
+            else:
+                descriptor.floating_point_range = [FloatingPointRange(from_value=float(low),
+                                                                      to_value=float(high))]
+        return descriptor
+
+    def help_line(self) -> str:
+        details = []
+        if self.value_range is not None:
+            details.append(f"range [{self.value_range[0]:g}, {self.value_range[1]:g}]")
+        if self.choices:
+            details.append("one of " + "|".join(self.choices))
+        if self.read_only:
+            details.append("read-only")
+        suffix = f" ({'; '.join(details)})" if details else ""
+        return f"  {self.name} (default {self.default!r}){suffix}\n      {self.description}"
+
+
+def declare_parameters(node: Node, specs: Sequence[ParamSpec]) -> None:
+    """Declare every parameter of the table on ``node``."""
+    for spec in specs:
+        node.declare_parameter(spec.name, spec.default, spec.descriptor())
+
+
+def check_choice(specs: Sequence[ParamSpec], name: str, value) -> str | None:
+    """Reason why ``value`` is not an allowed choice of parameter ``name`` (None if it is)."""
+    spec = next(s for s in specs if s.name == name)
+    if spec.choices and value not in spec.choices:
+        return f"{name} must be one of {list(spec.choices)}, got {value!r}"
+    return None
+
+
+def usage_text(executable: str, summary: str, specs: Sequence[ParamSpec],
+               topics: Sequence[tuple[str, str, str]]) -> str:
+    """The ``--help`` text: summary, how to pass parameters, the parameter table and the topics
+    as (direction, name, type) rows."""
+    lines = [f"usage: ros2 run {PACKAGE} {executable} [--ros-args -p NAME:=VALUE ... "
+             "--params-file FILE]", "", summary, "", "parameters:"]
+    lines += [spec.help_line() for spec in specs]
+    lines += ["", "interfaces:"]
+    lines += [f"  {direction:<10} {name:<20} {type_name}" for direction, name, type_name in topics]
+    return "\n".join(lines)
+
+
+def wants_help(argv: Sequence[str]) -> bool:
+    """True if the non-ROS arguments ask for help."""
+    return any(arg in ("-h", "--help") for arg in remove_ros_args(list(argv))[1:])
+
+
+def resolve_robot_file(value: str) -> Path:
+    """A robot YAML path: absolute, relative to the working directory, or relative to the
+    installed ``share/ctcr_planner/config`` (found through the ament index)."""
+    path = Path(value).expanduser()
+    if path.is_absolute() or path.exists():
+        return path
+    try:
+        return Path(get_package_share_directory(PACKAGE)) / "config" / path
+    except PackageNotFoundError:
+        return path
+
+
+def run_node(node_factory: Callable[[], Node], usage: str, args=None) -> int:
+    """``main`` of a node: ``--help`` (before any ROS start-up), else init, spin, clean shutdown.
+
+    Returns the exit status: 0, or 1 when the node cannot start (bad parameter or robot file).
+    """
+    if wants_help(sys.argv if args is None else args):
+        print(usage)
+        return 0
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = node_factory()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ParameterException, OSError, ValueError) as exc:
+        print(f"error: cannot start: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

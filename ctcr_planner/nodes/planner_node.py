@@ -1,0 +1,382 @@
+"""planner_node: plans concentric tube robot motions by optimal control (ctcr_planner.ocp).
+
+Requests come from ``target_pose`` (PoseStamped: tip target; with orientation_mode 'tangent' its
+z axis is the tip-tangent target, with 'full' its orientation), ``target_path`` (nav_msgs/Path:
+the tip path over pseudo-time, tangents = the poses' z axes, last pose = final target),
+``plan_request`` (PlanRequest, full control) and the ``compute_plan`` service (ComputePlan, the
+same planner answered synchronously). Topic requests take weights, mode, m and limits from the
+parameters; lambda1 (path tracking) applies to target_path requests only. The initial condition
+of every plan is the latest ``joint_states`` (joint convention of ctcr_planner.model.joints)
+unless a PlanRequest gives initial_controls; without either the request is INVALID_REQUEST.
+
+Every request gets exactly one ``plan_result``. Checks that need no solver (frame, finite and
+well-formed fields, joint state, reach) answer INVALID_REQUEST at once and leave a running solve
+alone. Valid requests are solved one at a time in a worker thread (the executor never blocks);
+a new valid request preempts the running or queued one, which is answered PREEMPTED. Progress is
+published on ``plan_progress`` from the solver's iteration callback. Plans (SUCCEEDED and
+UNREACHABLE, the best reachable plan) are published as ``planned_trajectory`` and
+``planned_backbone`` markers before their result.
+"""
+
+from __future__ import annotations
+
+import itertools
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped, Vector3
+from nav_msgs.msg import Path
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.task import Future
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
+
+from ctcr_planner.model import FollowTheLeaderCurve, load_robot
+from ctcr_planner.model.joints import joints_to_controls, order_by_name
+from ctcr_planner.msg import PlanProgress, PlanRequest
+from ctcr_planner.msg import PlanResult as PlanResultMsg
+from ctcr_planner.ocp import (InvalidProblem, OrientationMode, Planner, PlanProblem, PlanResult,
+                              PlanStatus, VolumeMeasure)
+from ctcr_planner.ocp.problem import check_controls, validate_problem
+from ctcr_planner.srv import ComputePlan
+
+from .common import (DEFAULT_ROBOT_FILE, ParamSpec, check_choice, declare_parameters,
+                     resolve_robot_file, run_node, usage_text)
+from .markers import plan_markers
+from .plan_messages import (position_array, problem_from_request, progress_message, result_message,
+                            trajectory_message, z_axis)
+from .topics import COMPUTE_PLAN_SERVICE, QOS
+
+# Paper section 6.1 (lengths in m, note 10): y_FTL = L (0.04, 0.06, 0.05), theta (0.5, 0.5 + pi, 0.5 + pi).
+PAPER_REFERENCE_CONTROLS = [0.04, 0.06, 0.05, 0.5, 0.5 + np.pi, 0.5 + np.pi]
+WEIGHT_RANGE = (0.0, 1e6)
+MAX_INTERVALS = 200
+VOLUME_MEASURES = {"ftl_deviation": VolumeMeasure.FTL_DEVIATION, "swept_area": VolumeMeasure.SWEPT_AREA}
+ORIENTATION_MODES = {"none": OrientationMode.NONE, "tangent": OrientationMode.TANGENT,
+                     "full": OrientationMode.FULL}
+
+PARAMETERS = (
+    ParamSpec("robot_file", DEFAULT_ROBOT_FILE,
+              "robot YAML: absolute, relative to the working directory or to "
+              "share/ctcr_planner/config", read_only=True),
+    ParamSpec("frame_id", "ctcr_base", "robot base frame: targets must be given in it, outputs use it"),
+    ParamSpec("lambda0", 400.0, "weight of the final tip penalty M1, eqs. (10)/(11)", WEIGHT_RANGE),
+    ParamSpec("lambda1", 400.0, "weight of path tracking J1, eq. (12) (target_path requests only)",
+              WEIGHT_RANGE),
+    ParamSpec("lambda2", 50.0, "weight of the working volume J2, eqs. (13)-(15)", WEIGHT_RANGE),
+    ParamSpec("lambda3", 5.0, "weight of the rate regularisation J3", WEIGHT_RANGE),
+    ParamSpec("lambda_orientation", 0.0,
+              "lambda of (10)-(12): orientation versus position (tangent/full modes, path tangents)",
+              WEIGHT_RANGE),
+    ParamSpec("volume_measure", "ftl_deviation", "working-volume measure J2",
+              choices=tuple(VOLUME_MEASURES)),
+    ParamSpec("orientation_mode", "none",
+              "tip orientation target of target_pose/target_path: none, tangent (z axis), full",
+              choices=tuple(ORIENTATION_MODES)),
+    ParamSpec("intervals", 10, "number m of pseudo-time intervals", (1, MAX_INTERVALS)),
+    ParamSpec("time_limit", 30.0, "wall-clock limit of a solve [s]", (0.01, 3600.0)),
+    ParamSpec("trajectory_duration", 5.0,
+              "duration of the published trajectory: time_from_start = t * duration [s]",
+              (0.01, 3600.0)),
+    ParamSpec("reference_controls", PAPER_REFERENCE_CONTROLS,
+              "follow-the-leader reference y_FTL = [L (m), theta (rad)] of J2 (13) "
+              "(default: paper 6.1's)"),
+    ParamSpec("length_unit", 0.1,
+              "length [m] in which the objective and the weights are evaluated (paper: 0.1 m)",
+              (1e-6, 1e3)),
+    ParamSpec("position_tolerance", 0.01,
+              "tip error [m] at t = 1 above which a converged plan is UNREACHABLE", (1e-9, 10.0)),
+)
+
+INTERFACES = (
+    ("subscribes", "target_pose", "geometry_msgs/PoseStamped"),
+    ("subscribes", "target_path", "nav_msgs/Path"),
+    ("subscribes", "plan_request", "ctcr_planner/PlanRequest"),
+    ("subscribes", "joint_states", "sensor_msgs/JointState (initial condition)"),
+    ("publishes", "planned_trajectory", "trajectory_msgs/JointTrajectory (transient_local)"),
+    ("publishes", "planned_backbone", "visualization_msgs/MarkerArray (transient_local)"),
+    ("publishes", "plan_result", "ctcr_planner/PlanResult (transient_local)"),
+    ("publishes", "plan_progress", "ctcr_planner/PlanProgress"),
+    ("service", COMPUTE_PLAN_SERVICE, "ctcr_planner/srv/ComputePlan"),
+)
+
+
+@dataclass
+class PlanJob:
+    """One accepted request: the problem for the planner and what the outputs need."""
+
+    request_id: str
+    problem: PlanProblem
+    intervals: int
+    time_limit: float
+    duration: float
+    received: float                    # time.monotonic() at reception
+    future: Future | None = None       # completed with the PlanResult message (service calls)
+    preempted_by: str | None = None    # set (under the node's lock) to stop the running solve
+    answered: bool = field(default=False)
+
+
+class PlannerNode(Node):
+    """The planner node; see the module docstring. ``**kwargs`` go to rclpy's Node."""
+
+    def __init__(self, **kwargs):
+        super().__init__("planner_node", **kwargs)
+        self.add_on_set_parameters_callback(self._check_parameters)
+        self.robot = None   # the parameter check needs it; read-only robot_file comes first
+        declare_parameters(self, PARAMETERS[:1])
+        self.robot = load_robot(resolve_robot_file(self._parameter("robot_file")))
+        self.n_tubes = self.robot.n_tubes
+        declare_parameters(self, PARAMETERS[1:])
+        self._planners: dict[int, Planner] = {}
+        self._joint_controls: np.ndarray | None = None
+        self._ids = itertools.count(1)
+        self._lock = threading.Condition()
+        self._pending: PlanJob | None = None
+        self._running: PlanJob | None = None
+        self._closing = False
+
+        self._result_pub = self.create_publisher(PlanResultMsg, "plan_result", QOS["plan_result"])
+        self._progress_pub = self.create_publisher(PlanProgress, "plan_progress", QOS["plan_progress"])
+        self._trajectory_pub = self.create_publisher(JointTrajectory, "planned_trajectory",
+                                                     QOS["planned_trajectory"])
+        self._marker_pub = self.create_publisher(MarkerArray, "planned_backbone",
+                                                 QOS["planned_backbone"])
+        self.create_subscription(PoseStamped, "target_pose", self._on_target_pose, QOS["target_pose"])
+        self.create_subscription(Path, "target_path", self._on_target_path, QOS["target_path"])
+        self.create_subscription(PlanRequest, "plan_request", self._on_plan_request,
+                                 QOS["plan_request"])
+        self.create_subscription(JointState, "joint_states", self._on_joint_state, QOS["joint_states"])
+        self.create_service(ComputePlan, COMPUTE_PLAN_SERVICE, self._on_compute_plan)
+        self._worker = threading.Thread(target=self._work, name="planner_worker", daemon=True)
+        self._worker.start()
+        self.get_logger().info(f"planning for {self.robot.name!r} ({self.n_tubes} tubes) in frame "
+                               f"{self._parameter('frame_id')!r}")
+
+    # ---- parameters ------------------------------------------------------------------------------
+
+    def _parameter(self, name: str):
+        return self.get_parameter(name).value
+
+    def _check_parameters(self, parameters) -> SetParametersResult:
+        """Run-time validation of values the descriptors' ranges cannot express."""
+        for parameter in parameters:
+            reason = check_choice(PARAMETERS, parameter.name, parameter.value)
+            if parameter.name == "frame_id" and not parameter.value:
+                reason = "frame_id must not be empty"
+            if parameter.name == "reference_controls" and self.robot is not None:
+                reason = self._reference_problem(parameter.value)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    def _reference_problem(self, value) -> str | None:
+        """Why ``value`` is not a follow-the-leader reference y_FTL of this robot (None if it is)."""
+        try:
+            FollowTheLeaderCurve(self.robot, check_controls("reference_controls", self.robot, value))
+        except ValueError as exc:
+            return str(exc)
+        return None
+
+    # ---- inputs ----------------------------------------------------------------------------------
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        try:
+            joints = order_by_name(msg.name, msg.position, self.n_tubes)
+            if not np.all(np.isfinite(joints)):
+                raise ValueError(f"non-finite positions {joints.tolist()}")
+        except ValueError as exc:
+            self.get_logger().warning(f"joint_states ignored: {exc}", throttle_duration_sec=5.0)
+            return
+        self._joint_controls = joints_to_controls(joints, self.n_tubes)
+
+    def _request_from_parameters(self, header: Header, target_pose) -> PlanRequest:
+        """A PlanRequest with the parameters' weights, mode and limits for the tip target
+        ``target_pose`` (geometry_msgs/Pose); raises InvalidProblem for a bad orientation."""
+        p = self._parameter
+        mode = ORIENTATION_MODES[p("orientation_mode")]
+        request = PlanRequest(
+            header=header, target_position=target_pose.position, orientation_mode=int(mode),
+            target_orientation=target_pose.orientation,
+            lambda0=p("lambda0"), lambda1=0.0, lambda2=p("lambda2"), lambda3=p("lambda3"),
+            lambda_orientation=p("lambda_orientation"),
+            volume_measure=int(VOLUME_MEASURES[p("volume_measure")]),
+            intervals=p("intervals"), length_unit=p("length_unit"),
+            position_tolerance=p("position_tolerance"), time_limit=p("time_limit"))
+        if mode == OrientationMode.TANGENT:
+            tangent = z_axis("target orientation", target_pose.orientation)
+            request.target_tangent = Vector3(x=tangent[0], y=tangent[1], z=tangent[2])
+        return request
+
+    def _path_request(self, msg: Path) -> PlanRequest:
+        if not msg.poses:
+            raise InvalidProblem("target_path: the path is empty (at least one pose is needed)")
+        request = self._request_from_parameters(msg.header, msg.poses[-1].pose)
+        request.path = msg
+        request.lambda1 = self._parameter("lambda1")
+        return request
+
+    def _on_target_pose(self, msg: PoseStamped) -> None:
+        self._handle("target_pose", lambda: self._request_from_parameters(msg.header, msg.pose))
+
+    def _on_target_path(self, msg: Path) -> None:
+        self._handle("target_path", lambda: self._path_request(msg))
+
+    def _on_plan_request(self, msg: PlanRequest) -> None:
+        self._handle("plan_request", lambda: msg)
+
+    async def _on_compute_plan(self, request, response):
+        """Service: the same path as plan_request; awaits the one PlanResult of the request."""
+        future = Future()
+        self._handle("compute_plan", lambda: request.request, future)
+        response.result = await future
+        return response
+
+    # ---- requests --------------------------------------------------------------------------------
+
+    def _handle(self, source: str, make_request, future: Future | None = None) -> None:
+        """Build and check a request; answer INVALID_REQUEST at once, or queue it for the worker."""
+        received = time.monotonic()
+        request_id = f"plan-{next(self._ids)}"
+        try:
+            request = make_request()
+            request_id = request.request_id or request_id
+            self.get_logger().info(
+                f"request {request_id} from {source}: target "
+                f"{np.round(position_array(request.target_position), 4).tolist()} m, "
+                f"{len(request.path.poses)} path poses")
+            job = self._job(request, request_id, received)
+        except InvalidProblem as exc:
+            result = PlanResult(PlanStatus.INVALID_REQUEST, str(exc), request_id=request_id)
+            self._answer(PlanJob(request_id, None, 0, 0.0, 0.0, received, future), result)
+            return
+        job.future = future
+        self._submit(job)
+
+    def _job(self, request: PlanRequest, request_id: str, received: float) -> PlanJob:
+        """The validated job of a request; raises InvalidProblem with the reason."""
+        frame = self._parameter("frame_id")
+        if request.header.frame_id != frame:
+            raise InvalidProblem(f"frame {request.header.frame_id!r}: targets must be given in the "
+                                 f"planner's frame {frame!r}")
+        if request.path.poses and request.path.header.frame_id not in ("", frame):
+            raise InvalidProblem(f"path frame {request.path.header.frame_id!r} is not {frame!r}")
+        if len(request.initial_controls) == 0 and self._joint_controls is None:
+            raise InvalidProblem("no initial condition: no joint_states received yet and the "
+                                 "request gives no initial_controls")
+        problem = problem_from_request(request, request_id, self._joint_controls,
+                                       self._parameter("reference_controls"),
+                                       self._parameter("position_tolerance"))
+        intervals = int(request.intervals) or self._parameter("intervals")
+        if intervals > MAX_INTERVALS:
+            raise InvalidProblem(f"intervals: at most {MAX_INTERVALS}, got {intervals}")
+        problem = validate_problem(problem, self.robot, intervals)
+        self._check_reach(problem.target_position)
+        time_limit = request.time_limit or self._parameter("time_limit")
+        if not time_limit > 0:
+            raise InvalidProblem(f"time_limit must be > 0 s, got {time_limit}")
+        return PlanJob(request_id, problem, intervals, time_limit,
+                       self._parameter("trajectory_duration"), received)
+
+    def _check_reach(self, target: np.ndarray) -> None:
+        """No configuration puts the tip farther from the base than tube 1's maximum length."""
+        reach = float(self.robot.max_lengths[0])
+        if np.linalg.norm(target) > reach:
+            raise InvalidProblem(f"target {np.round(target, 4).tolist()} m is out of reach: "
+                                 f"{np.linalg.norm(target):.4f} m from the base, the robot reaches "
+                                 f"at most {reach:.4f} m")
+
+    def _submit(self, job: PlanJob) -> None:
+        """Queue ``job``; a queued job is answered PREEMPTED, a running one is asked to stop."""
+        with self._lock:
+            dropped, self._pending = self._pending, job
+            if self._running is not None:
+                self._running.preempted_by = job.request_id
+            self._lock.notify()
+        if dropped is not None:
+            self._answer(dropped, PlanResult(PlanStatus.PREEMPTED, f"preempted by {job.request_id} "
+                                             "before its solve started", request_id=dropped.request_id))
+
+    # ---- solving (worker thread) -----------------------------------------------------------------
+
+    def _work(self) -> None:
+        while True:
+            with self._lock:
+                while self._pending is None and not self._closing:
+                    self._lock.wait()
+                if self._closing:
+                    return
+                job, self._pending = self._pending, None
+                self._running = job
+            result = self._solve(job)
+            with self._lock:
+                self._running = None
+            self._answer(job, result)
+
+    def _planner(self, intervals: int) -> Planner:
+        if intervals not in self._planners:
+            self._planners[intervals] = Planner(self.robot, intervals=intervals)
+        return self._planners[intervals]
+
+    def _solve(self, job: PlanJob) -> PlanResult:
+        def on_iteration(progress):
+            self._progress_pub.publish(progress_message(job.request_id, progress))
+            if self._closing:
+                return PlanStatus.CANCELLED
+            return PlanStatus.PREEMPTED if job.preempted_by else None
+
+        try:
+            result = self._planner(job.intervals).solve(job.problem, callback=on_iteration,
+                                                        time_limit=job.time_limit)
+        except Exception as exc:  # noqa: BLE001 -- a planner bug must not kill the worker
+            self.get_logger().error(f"request {job.request_id}: planner raised {exc!r}")
+            return PlanResult(PlanStatus.SOLVER_ERROR, f"planner raised {exc!r}",
+                              request_id=job.request_id)
+        if result.status == PlanStatus.PREEMPTED:
+            result.message = f"preempted by {job.preempted_by}"
+        return result
+
+    # ---- outputs ---------------------------------------------------------------------------------
+
+    def _answer(self, job: PlanJob, result: PlanResult) -> None:
+        """Publish the one PlanResult of ``job`` (after its trajectory and markers, if a plan)."""
+        if job.answered or self._closing:
+            return
+        job.answered = True
+        header = Header(stamp=self.get_clock().now().to_msg(), frame_id=self._parameter("frame_id"))
+        message = result_message(result, header, self.n_tubes)
+        status = PlanStatus(message.status).name
+        self.get_logger().info(
+            f"request {job.request_id}: {status} (J = {result.objective:.6g}, tip error "
+            f"{1e3 * result.tip_position_error:.3f} mm, {result.iterations} iterations, solve "
+            f"{result.solve_time:.3f} s): {result.message}")
+        if result.status.has_plan:
+            self._trajectory_pub.publish(trajectory_message(result, header, self.n_tubes, job.duration))
+            self._marker_pub.publish(plan_markers(header, result.backbones, self.n_tubes,
+                                                  job.problem.target_position,
+                                                  job.problem.path_positions))
+        self._result_pub.publish(message)
+        self.get_logger().info(f"request {job.request_id}: published result"
+                               f"{' and trajectory' if result.status.has_plan else ''} "
+                               f"{time.monotonic() - job.received:.3f} s after reception")
+        if job.future is not None:
+            job.future.set_result(message)
+            if self.executor is not None:
+                self.executor.wake()
+
+    def destroy_node(self):
+        """Stop the worker (a running solve is cancelled at its next iteration), then destroy."""
+        with self._lock:
+            self._closing = True
+            self._lock.notify()
+        self._worker.join(timeout=30.0)
+        super().destroy_node()
+
+
+def main(args=None) -> int:
+    usage = usage_text("planner_node", __doc__.split("\n\n")[0], PARAMETERS, INTERFACES)
+    return run_node(PlannerNode, usage, args)

@@ -1,0 +1,295 @@
+"""sim_node: the simulated actuator driver of the concentric tube robot.
+
+It holds the joint state (joint convention of ctcr_planner.model.joints), accepts a
+``planned_trajectory`` (trajectory_msgs/JointTrajectory) at any time, checks it (joint names,
+point sizes, finite values, increasing times; otherwise a logged rejection and ExecutionStatus
+REJECTED) and integrates its commanded joint velocities at a fixed rate ``rate_hz`` from its
+current state, clamped to the length bounds of the robot YAML (a clamp is logged and reported).
+
+Velocity command: linear between the trajectory points (held at the first point's velocity before
+it), integrated exactly over every step. For the planner's trajectories (node velocities = mean of
+the adjacent interval rates, one-sided at both ends) the integral over the whole trajectory
+telescopes to y(1) - y(0), so the driver ends on the plan's last point to rounding.
+
+Publishes ``joint_states`` at ``rate_hz``; ``tip_pose``, ``backbone`` markers (forward kinematics
+of ctcr_planner.model) and a periodic ``execution_status`` at ``visualization_rate_hz``; the
+status also on every change (EXECUTING, SUCCEEDED, REJECTED, ABORTED when replaced).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
+
+from ctcr_planner.model import KinematicsError, KinematicsModel, load_robot
+from ctcr_planner.model.joints import (clamp_joints, controls_to_joints, joint_names,
+                                       joints_to_controls, order_by_name)
+from ctcr_planner.msg import ExecutionStatus
+
+from .common import (DEFAULT_ROBOT_FILE, ParamSpec, declare_parameters, resolve_robot_file,
+                     run_node, usage_text)
+from .markers import robot_markers
+from .topics import EXECUTED_TRAJECTORY_QOS, QOS
+
+# Paper section 6.1's y(0): L = (0.04, 0.06, 0.05) m (note 10: unit 0.1 m), theta = (0.5, 3.64, 3.84).
+PAPER_INITIAL_CONTROLS = [0.04, 0.06, 0.05, 0.5, 3.64, 3.84]
+START_MISMATCH_WARNING = 1e-3   # [m or rad] first point vs current state
+
+PARAMETERS = (
+    ParamSpec("robot_file", DEFAULT_ROBOT_FILE,
+              "robot YAML: absolute, relative to the working directory or to "
+              "share/ctcr_planner/config", read_only=True),
+    ParamSpec("frame_id", "ctcr_base", "frame of tip_pose and backbone markers", read_only=True),
+    ParamSpec("rate_hz", 100.0, "integration and joint_states rate [Hz]", (1.0, 2000.0),
+              read_only=True),
+    ParamSpec("visualization_rate_hz", 20.0,
+              "rate of tip_pose, backbone markers and periodic execution_status [Hz]",
+              (0.1, 200.0), read_only=True),
+    ParamSpec("initial_controls", PAPER_INITIAL_CONTROLS,
+              "initial y = [L_1..L_N (m), theta_1..theta_N (rad)] (default: paper 6.1's y(0))",
+              read_only=True),
+)
+
+INTERFACES = (
+    ("subscribes", "planned_trajectory", "trajectory_msgs/JointTrajectory (volatile)"),
+    ("publishes", "joint_states", "sensor_msgs/JointState"),
+    ("publishes", "tip_pose", "geometry_msgs/PoseStamped"),
+    ("publishes", "backbone", "visualization_msgs/MarkerArray"),
+    ("publishes", "execution_status", "ctcr_planner/ExecutionStatus (transient_local)"),
+)
+
+
+class TrajectoryRejected(ValueError):
+    """A JointTrajectory the driver refuses to execute (the message is the reason)."""
+
+
+@dataclass
+class VelocityProfile:
+    """Joint velocities linear between the points (times (P,), velocities (P, 2N)), constant
+    before the first point; :meth:`displacement` integrates it exactly."""
+
+    times: np.ndarray
+    velocities: np.ndarray
+    _integral: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        steps = np.diff(self.times)[:, None]
+        pieces = (self.velocities[:-1] + self.velocities[1:]) / 2 * steps
+        self._integral = np.vstack([np.zeros((1, self.velocities.shape[1])), np.cumsum(pieces, 0)])
+
+    @property
+    def duration(self) -> float:
+        return float(self.times[-1])
+
+    def velocity(self, t: float) -> np.ndarray:
+        return np.array([np.interp(t, self.times, v) for v in self.velocities.T])
+
+    def _antiderivative(self, t: float) -> np.ndarray:
+        """int_{t_0}^t v (negative before t_0, where v is the first point's velocity)."""
+        if t <= self.times[0]:
+            return (t - self.times[0]) * self.velocities[0]
+        i = min(int(np.searchsorted(self.times, t, side="right")) - 1, len(self.times) - 2)
+        tau, h = t - self.times[i], self.times[i + 1] - self.times[i]
+        slope = (self.velocities[i + 1] - self.velocities[i]) / h
+        return self._integral[i] + self.velocities[i] * tau + slope * tau**2 / 2
+
+    def displacement(self, t0: float, t1: float) -> np.ndarray:
+        """int_{t0}^{t1} v(t) dt for 0 <= t0 <= t1 <= duration."""
+        return self._antiderivative(t1) - self._antiderivative(t0)
+
+
+def _seconds(duration) -> float:
+    return duration.sec + duration.nanosec * 1e-9
+
+
+def check_trajectory(msg: JointTrajectory, n_tubes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(times (P,), positions (P, 2N), velocities (P, 2N)) in the robot's joint order, or
+    TrajectoryRejected with the reason."""
+    expected = joint_names(n_tubes)
+    unknown = sorted(set(msg.joint_names) - set(expected))
+    if unknown:
+        raise TrajectoryRejected(f"unknown joint names {unknown} (expected {expected})")
+    if not msg.points:
+        raise TrajectoryRejected("trajectory has no points")
+    times, positions, velocities = [], [], []
+    for i, point in enumerate(msg.points):
+        try:
+            positions.append(order_by_name(msg.joint_names, point.positions, n_tubes))
+            velocities.append(order_by_name(msg.joint_names, point.velocities, n_tubes))
+        except ValueError as exc:
+            raise TrajectoryRejected(f"point {i}: {exc} (positions and velocities needed)") from exc
+        times.append(_seconds(point.time_from_start))
+    times, positions, velocities = np.array(times), np.array(positions), np.array(velocities)
+    if not (np.all(np.isfinite(positions)) and np.all(np.isfinite(velocities))):
+        raise TrajectoryRejected("positions or velocities contain NaN or inf")
+    if len(times) > 1 and np.any(np.diff(times) <= 0):
+        raise TrajectoryRejected(f"time_from_start must increase strictly, got {times.tolist()} s")
+    return times, positions, velocities
+
+
+@dataclass
+class Execution:
+    """A trajectory being executed: its profile, stamp, sim time elapsed, clamped joints."""
+
+    profile: VelocityProfile
+    stamp: Time
+    final_positions: np.ndarray
+    elapsed: float = 0.0
+    clamped: set = field(default_factory=set)
+
+    @property
+    def progress(self) -> float:
+        return 1.0 if self.profile.duration == 0 else min(self.elapsed / self.profile.duration, 1.0)
+
+
+class SimNode(Node):
+    """Simulated actuator driver; see the module docstring. ``**kwargs`` go to rclpy's Node."""
+
+    def __init__(self, **kwargs):
+        super().__init__("sim_node", **kwargs)
+        declare_parameters(self, PARAMETERS)
+        value = self._parameter
+        self.robot = load_robot(resolve_robot_file(value("robot_file")))
+        self.n_tubes = self.robot.n_tubes
+        self.model = KinematicsModel(self.robot)
+        self.frame_id = value("frame_id")
+        self.step = 1.0 / value("rate_hz")
+        self.joints = self._initial_joints(value("initial_controls"))
+        self.velocities = np.zeros(2 * self.n_tubes)
+        self.execution: Execution | None = None
+        self._backbone = None   # forward kinematics of the last visualised joint state
+
+        self._joint_pub = self.create_publisher(JointState, "joint_states", QOS["joint_states"])
+        self._tip_pub = self.create_publisher(PoseStamped, "tip_pose", QOS["tip_pose"])
+        self._marker_pub = self.create_publisher(MarkerArray, "backbone", QOS["backbone"])
+        self._status_pub = self.create_publisher(ExecutionStatus, "execution_status",
+                                                 QOS["execution_status"])
+        self.create_subscription(JointTrajectory, "planned_trajectory", self._on_trajectory,
+                                 EXECUTED_TRAJECTORY_QOS)
+        self.create_timer(self.step, self._integrate)
+        self.create_timer(1.0 / value("visualization_rate_hz"), self._visualize)
+        self._publish_status(ExecutionStatus.STATE_IDLE, "holding the initial state")
+        self.get_logger().info(
+            f"simulating {self.robot.name!r} ({self.n_tubes} tubes) at {1 / self.step:g} Hz "
+            f"from joints {np.round(self.joints, 4).tolist()}")
+
+    def _parameter(self, name: str):
+        return self.get_parameter(name).value
+
+    def _initial_joints(self, controls) -> np.ndarray:
+        joints = controls_to_joints(np.asarray(controls, float), self.n_tubes)
+        clamped, names = clamp_joints(self.robot, joints)
+        if names or not np.all(np.isfinite(joints)):
+            raise ValueError(f"initial_controls {list(controls)} violate the robot's joint "
+                             f"limits ({names}) or are not finite")
+        return clamped
+
+    # ---- trajectories ---------------------------------------------------------------------------
+
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        try:
+            times, positions, velocities = check_trajectory(msg, self.n_tubes)
+        except TrajectoryRejected as exc:
+            self.get_logger().error(f"trajectory rejected: {exc}")
+            self._publish_status(ExecutionStatus.STATE_REJECTED, f"rejected: {exc}", msg.header.stamp)
+            return
+        if self.execution is not None:
+            self._publish_status(ExecutionStatus.STATE_ABORTED, "replaced by a newer trajectory")
+        start_error = np.abs(positions[0] - self.joints).max()
+        if start_error > START_MISMATCH_WARNING:
+            self.get_logger().warning(
+                f"trajectory starts {start_error:.3g} away from the current joint state; "
+                "integrating its rates from the current state")
+        self.execution = Execution(VelocityProfile(times, velocities), msg.header.stamp, positions[-1])
+        self.get_logger().info(f"executing a trajectory of {len(times)} points over "
+                               f"{self.execution.profile.duration:.3g} s")
+        self._publish_status(ExecutionStatus.STATE_EXECUTING, "executing")
+
+    def _integrate(self) -> None:
+        """One fixed step of the integration, then joint_states."""
+        execution = self.execution
+        if execution is not None:
+            t0 = execution.elapsed
+            t1 = min(t0 + self.step, execution.profile.duration)
+            self.joints, names = clamp_joints(self.robot, self.joints
+                                              + execution.profile.displacement(t0, t1))
+            self.velocities = execution.profile.velocity(t1)
+            execution.elapsed = t1
+            self._report_clamps(execution, names)
+            if t1 >= execution.profile.duration:
+                self._finish(execution)
+        self._joint_pub.publish(JointState(header=self._header(), name=joint_names(self.n_tubes),
+                                           position=self.joints.tolist(),
+                                           velocity=self.velocities.tolist()))
+
+    def _report_clamps(self, execution: Execution, names: list[str]) -> None:
+        new = [name for name in names if name not in execution.clamped]
+        if new:
+            execution.clamped.update(new)
+            self.get_logger().warning(f"joint limits clamp {new} at t = {execution.elapsed:.3f} s")
+
+    def _finish(self, execution: Execution) -> None:
+        self.execution = None
+        self.velocities = np.zeros(2 * self.n_tubes)
+        error = np.abs(self.joints - execution.final_positions).max()
+        message = f"trajectory completed; max deviation from its last point {error:.3g}"
+        self.get_logger().info(message)
+        self._publish_status(ExecutionStatus.STATE_SUCCEEDED, message, execution=execution)
+
+    # ---- outputs ---------------------------------------------------------------------------------
+
+    def _header(self) -> Header:
+        return Header(stamp=self.get_clock().now().to_msg(), frame_id=self.frame_id)
+
+    def _publish_status(self, state: int, message: str, stamp: Time | None = None,
+                        execution: Execution | None = None) -> None:
+        execution = execution or self.execution
+        status = ExecutionStatus(header=self._header(), state=state, message=message)
+        if execution is not None:
+            status.trajectory_stamp = execution.stamp
+            status.progress = execution.progress
+            status.clamped = bool(execution.clamped)
+            status.clamped_joints = sorted(execution.clamped)
+        if stamp is not None:
+            status.trajectory_stamp = stamp
+        self._status_pub.publish(status)
+
+    def _visualize(self) -> None:
+        """tip_pose and backbone markers of the current state; periodic status while executing."""
+        if self.execution is not None:
+            self._publish_status(ExecutionStatus.STATE_EXECUTING, "executing")
+        try:
+            self._backbone = self._forward_kinematics()
+        except KinematicsError as exc:
+            self.get_logger().warning(f"forward kinematics failed: {exc}",
+                                      throttle_duration_sec=5.0)
+            return
+        header = self._header()
+        pose = PoseStamped(header=header)
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (
+            float(c) for c in self._backbone.tip_position)
+        q = self._backbone.tip_quaternion   # (q1, q2, q3, q4), q4 scalar = ROS (x, y, z, w)
+        pose.pose.orientation.x, pose.pose.orientation.y = float(q[0]), float(q[1])
+        pose.pose.orientation.z, pose.pose.orientation.w = float(q[2]), float(q[3])
+        self._tip_pub.publish(pose)
+        self._marker_pub.publish(robot_markers(header, self._backbone, self.n_tubes))
+
+    def _forward_kinematics(self):
+        y = joints_to_controls(self.joints, self.n_tubes)
+        if self._backbone is not None and np.array_equal(self._backbone.y, y):
+            return self._backbone
+        warm = None if self._backbone is None else self._backbone.X
+        return self.model.solve(y, warm)
+
+
+def main(args=None) -> int:
+    usage = usage_text("sim_node", __doc__.split("\n\n")[0], PARAMETERS, INTERFACES)
+    return run_node(SimNode, usage, args)

@@ -1,0 +1,34 @@
+"""Topic names and QoS of the ROS graph contract (doc/ARCHITECTURE.md), in one place.
+
+Commands and streams are reliable + volatile; the planner's outputs and the execution status are
+reliable + transient_local, so a late subscriber (RViz, a recorder) gets the last plan.
+"""
+
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+
+def _profile(depth: int, latched: bool = False) -> QoSProfile:
+    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
+                      else DurabilityPolicy.VOLATILE)
+
+
+QOS = {
+    "target_pose": _profile(10),
+    "target_path": _profile(10),
+    "plan_request": _profile(10),
+    "plan_progress": _profile(50),
+    "plan_result": _profile(10, latched=True),
+    "planned_trajectory": _profile(1, latched=True),
+    "planned_backbone": _profile(1, latched=True),
+    "joint_states": _profile(10),
+    "backbone": _profile(1),
+    "tip_pose": _profile(10),
+    "execution_status": _profile(10, latched=True),
+}
+
+# sim_node must not execute a stale plan when it starts: it subscribes the latched trajectory
+# topic volatile (a volatile subscription matches a transient_local publisher).
+EXECUTED_TRAJECTORY_QOS = _profile(1)
+
+COMPUTE_PLAN_SERVICE = "compute_plan"
