@@ -19,6 +19,7 @@ from rclpy.serialization import deserialize_message
 from .metadata import METADATA_FILE
 from .schema import UnknownTypeError, message_class
 
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 _READ_ERRORS = (McapError, struct.error, ValueError, EOFError, KeyError, OSError)
 
 
@@ -86,6 +87,7 @@ class Bag:
         self.recover = recover
         self.truncated = False
         self.topics: dict[str, BagTopic] = {}
+        self.start_ns = self.end_ns = 0   # first and last log time
         if recover:
             self._scan_topics()
         else:
@@ -94,15 +96,23 @@ class Bag:
     def _read_summaries(self) -> None:
         counts: dict[str, int] = {}
         for file in self.files:
+            if not _has_magic(file, at_end=False):
+                raise BagError(f"{file}: not an MCAP file")
+            if not _has_magic(file, at_end=True):
+                raise BagError(f"{file}: truncated MCAP file (no footer: was the recorder "
+                               "killed?); use --recover to read its complete chunks")
             with open(file, "rb") as stream:
                 try:
                     summary = SeekingReader(stream).get_summary()
                 except _READ_ERRORS as exc:
-                    raise BagError(f"{file}: not a readable MCAP file ({_reason(exc)})") from None
+                    raise BagError(f"{file}: damaged MCAP file ({_reason(exc)})") from None
             if summary is None:
-                raise BagError(f"{file}: truncated MCAP file (no summary; was the recorder "
-                               "killed?), use --recover to read its complete chunks")
+                raise BagError(f"{file}: MCAP file without a summary (not written by a "
+                               "rosbag2-compatible recorder); use --recover to scan it")
             stats = summary.statistics.channel_message_counts if summary.statistics else {}
+            if summary.statistics and summary.statistics.message_count:
+                self._extend_span(summary.statistics.message_start_time,
+                                  summary.statistics.message_end_time)
             for cid, channel in summary.channels.items():
                 counts[channel.topic] = counts.get(channel.topic, 0) + stats.get(cid, 0)
                 self._add_topic(channel, summary.schemas.get(channel.schema_id))
@@ -110,10 +120,20 @@ class Bag:
 
     def _scan_topics(self) -> None:
         counts: dict[str, int] = {}
-        for schema, channel, _ in self._iter_file_records():
+        for schema, channel, message in self._iter_file_records():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            self._extend_span(message.log_time, message.log_time)
             self._add_topic(channel, schema)
         self.topics = {n: _with_count(t, counts.get(n, 0)) for n, t in self.topics.items()}
+
+    def _extend_span(self, start: int, end: int) -> None:
+        self.start_ns = min(self.start_ns, start) if self.end_ns else start
+        self.end_ns = max(self.end_ns, end)
+
+    @property
+    def duration(self) -> float:
+        """Seconds between the first and the last message."""
+        return (self.end_ns - self.start_ns) / 1e9
 
     def _add_topic(self, channel, schema) -> None:
         if channel.topic in self.topics:
@@ -179,6 +199,16 @@ def deserialize(raw: BagMessage):
         return deserialize_message(raw.data, cls)
     except Exception as exc:  # rclpy raises plain exceptions for malformed CDR
         raise BagError(f"topic {raw.topic}: cannot decode a {raw.type} message ({exc})") from None
+
+
+def _has_magic(file: Path, at_end: bool) -> bool:
+    """Whether the file begins (or ends) with the MCAP magic bytes."""
+    with open(file, "rb") as stream:
+        if at_end:
+            if stream.seek(0, 2) < 2 * len(MCAP_MAGIC):
+                return False
+            stream.seek(-len(MCAP_MAGIC), 2)
+        return stream.read(len(MCAP_MAGIC)) == MCAP_MAGIC
 
 
 def _with_count(topic: BagTopic, count: int) -> BagTopic:

@@ -1,0 +1,103 @@
+"""CLI verbs on bags: ``plot BAG -o DIR``, ``replay BAG``, ``bag-info BAG``.
+
+Bad input (missing or damaged bag, unknown type, empty bag) prints one ``error:`` line on stderr
+and exits with status 1.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .reader import Bag, BagError
+
+
+def default_robot_file() -> str:
+    """The installed Table 1 robot (``share/ctcr_planner/config/robots/table1.yaml``)."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+    try:
+        share = Path(get_package_share_directory("ctcr_planner"))
+    except (PackageNotFoundError, ValueError, KeyError):
+        share = Path(__file__).resolve().parents[2]
+    return str(share / "config" / "robots" / "table1.yaml")
+
+
+def add_bag_parsers(subparsers) -> None:
+    """Register the ``plot``, ``replay`` and ``bag-info`` verbs."""
+    p = subparsers.add_parser("plot", help="paper-style PNG figures from a recorded bag")
+    p.add_argument("bag", help="bag directory or .mcap file")
+    p.add_argument("-o", "--output", default="plots", help="output directory (default: plots)")
+    p.add_argument("--robot", default=None, help="robot YAML for the FK (default: Table 1)")
+    p.add_argument("--recover", action="store_true",
+                   help="read the complete chunks of a truncated bag (killed recorder)")
+    p.set_defaults(func=run_plot)
+
+    p = subparsers.add_parser("replay", help="republish a bag with its QoS and timing")
+    p.add_argument("bag", help="bag directory or .mcap file")
+    p.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1)")
+    p.add_argument("--start-offset", type=float, default=0.0, help="skip the first seconds")
+    p.add_argument("--topics", nargs="+", default=[], help="only these topics")
+    p.add_argument("--loop", action="store_true", help="repeat until interrupted")
+    p.add_argument("--wait-for-subscribers", type=float, default=5.0,
+                   help="bounded wait [s] for subscribers of volatile topics (default 5)")
+    p.set_defaults(func=run_replay_verb)
+
+    p = subparsers.add_parser("bag-info", help="topics, types, counts and time span of a bag")
+    p.add_argument("bag", help="bag directory or .mcap file")
+    p.add_argument("--recover", action="store_true", help="scan a truncated bag")
+    p.set_defaults(func=run_bag_info)
+
+
+def _fail(verb: str, exc: Exception) -> int:
+    print(f"ctcr_planner {verb}: error: {exc}", file=sys.stderr)
+    return 1
+
+
+def run_plot(args) -> int:
+    """``plot``: write the figures and print their paths."""
+    from .plots import plot_bag
+    try:
+        robot = args.robot or default_robot_file()
+        for path in plot_bag(args.bag, args.output, robot, recover=args.recover):
+            print(path)
+    except (BagError, OSError, ValueError) as exc:
+        return _fail("plot", exc)
+    return 0
+
+
+def run_replay_verb(args) -> int:
+    """``replay``: the replay_node with the verb's options as parameters."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from rclpy.signals import SignalHandlerOptions
+
+    from ctcr_planner.nodes.replay_node import run_replay
+
+    if not (Path(args.bag).exists()):
+        return _fail("replay", BagError(f"no such bag: {args.bag}"))
+    overrides = [Parameter("bag", value=str(args.bag)), Parameter("rate", value=args.rate),
+                 Parameter("start_offset", value=args.start_offset),
+                 Parameter("loop", value=args.loop),
+                 Parameter("wait_for_subscribers", value=args.wait_for_subscribers)]
+    if args.topics:
+        overrides.append(Parameter("topics", value=list(args.topics)))
+    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        return run_replay(parameter_overrides=overrides)
+    finally:
+        rclpy.try_shutdown()
+
+
+def run_bag_info(args) -> int:
+    """``bag-info``: print a table of the bag's topics."""
+    try:
+        bag = Bag(args.bag, recover=args.recover)
+    except BagError as exc:
+        return _fail("bag-info", exc)
+    print(f"bag:      {bag.path}{'  (truncated: complete chunks only)' if bag.truncated else ''}")
+    print(f"files:    {', '.join(f.name for f in bag.files)}")
+    print(f"messages: {bag.message_count}   duration: {bag.duration:.3f} s")
+    width = max((len(n) for n in bag.topics), default=5)
+    for name, topic in sorted(bag.topics.items()):
+        print(f"  {name:<{width}}  {topic.message_count:>7}  {topic.type}")
+    return 0

@@ -1,0 +1,245 @@
+"""Figures from a bag, after the paper's: the backbone evolution (Fig. 2a), the controls y(t)
+(Fig. 2b) and the tip tangent angle to its target over pseudo-time (Fig. 3b). matplotlib, Agg.
+
+The plan shown is the last ``plan_result`` with control points; its ``plan_request`` (same
+request_id) gives the tangent target. The backbone figure uses the ``planned_backbone`` markers
+(doc/ARCHITECTURE.md conventions); the tangent angle needs the tip tangent at every time node,
+computed with the model's forward kinematics from the planned controls.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .reader import Bag, BagError
+
+PLAN_RESULT, PLAN_REQUEST = "/plan_result", "/plan_request"
+PLANNED_BACKBONE, TARGET_POSE = "/planned_backbone", "/target_pose"
+ORIENTATION_TANGENT, ORIENTATION_FULL = 1, 2   # PlanRequest.ORIENTATION_*
+DPI = 200
+
+
+@dataclass
+class PlanData:
+    """The messages of one plan found in a bag (any of them may be missing)."""
+
+    result: object = None        # ctcr_planner/PlanResult
+    request: object = None       # ctcr_planner/PlanRequest
+    backbone: object = None      # visualization_msgs/MarkerArray
+    target_pose: object = None   # geometry_msgs/PoseStamped
+
+
+def load_plan(bag: Bag) -> PlanData:
+    """The last plan of the bag with its request, backbone markers and target pose."""
+    data = PlanData()
+    requests = {}
+    topics = [t for t in (PLAN_RESULT, PLAN_REQUEST, PLANNED_BACKBONE, TARGET_POSE)
+              if t in bag.topics]
+    for raw, msg in bag.decoded(topics):
+        if raw.topic == PLAN_RESULT and len(msg.points) > 0:
+            data.result = msg
+        elif raw.topic == PLAN_REQUEST:
+            requests[msg.request_id] = msg
+            data.request = msg
+        elif raw.topic == PLANNED_BACKBONE:
+            data.backbone = msg
+        elif raw.topic == TARGET_POSE:
+            data.target_pose = msg
+    if data.result is not None and data.result.request_id in requests:
+        data.request = requests[data.result.request_id]
+    return data
+
+
+def controls(result) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t (m+1,), L (m+1, N) [m], theta (m+1, N) [rad]) of a PlanResult."""
+    n = result.n_tubes
+    for k, p in enumerate(result.points):
+        if len(p.segment_lengths) != n or len(p.rotations) != n:
+            raise BagError(f"{PLAN_RESULT}: control point {k} has {len(p.segment_lengths)} "
+                           f"segment lengths and {len(p.rotations)} rotations, n_tubes is {n}")
+    t = np.array([p.t for p in result.points])
+    lengths = np.array([list(p.segment_lengths) for p in result.points])
+    rotations = np.array([list(p.rotations) for p in result.points])
+    return t, lengths, rotations
+
+
+def quaternion_z_axis(q) -> np.ndarray:
+    """Third column of the rotation matrix of a geometry_msgs Quaternion (x, y, z, w)."""
+    x, y, z, w = q.x, q.y, q.z, q.w
+    return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+
+
+def tangent_target(data: PlanData) -> np.ndarray | None:
+    """The unit target tangent n_tar of the plan, or None when there is no tangent target."""
+    request = data.request
+    if request is not None and request.orientation_mode == ORIENTATION_TANGENT:
+        n = request.target_tangent
+        vector = np.array([n.x, n.y, n.z])
+    elif request is not None and request.orientation_mode == ORIENTATION_FULL:
+        vector = quaternion_z_axis(request.target_orientation)
+    elif request is None and data.target_pose is not None:
+        q = data.target_pose.pose.orientation
+        if q.x == q.y == q.z == q.w == 0.0:
+            return None
+        vector = quaternion_z_axis(q)
+    else:
+        return None
+    norm = np.linalg.norm(vector)
+    return vector / norm if norm > 0 else None
+
+
+def tip_tangent_angles(result, robot_file, target: np.ndarray) -> np.ndarray:
+    """Angle [rad] between the tip tangent d3(y(t_k)) and ``target`` at every time node."""
+    from ctcr_planner.model import KinematicsError, KinematicsModel, load_robot
+
+    robot = load_robot(robot_file)
+    if robot.n_tubes != result.n_tubes:
+        raise BagError(f"robot {robot_file} has {robot.n_tubes} tubes, the plan {result.n_tubes}")
+    model = KinematicsModel(robot)
+    _, lengths, rotations = controls(result)
+    angles = []
+    for L, theta in zip(lengths, rotations):
+        try:
+            d3 = model.solve(np.concatenate([L, theta])).tip_tangent
+        except KinematicsError as exc:
+            raise BagError(f"forward kinematics of the plan failed: {exc}") from None
+        angles.append(np.arccos(np.clip(np.dot(d3, target) / np.linalg.norm(d3), -1.0, 1.0)))
+    return np.array(angles)
+
+
+def _figure(**kwargs):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt, plt.figure(**kwargs)
+
+
+def _rgba(colour) -> tuple:
+    return (colour.r, colour.g, colour.b, colour.a)
+
+
+def _xyz_mm(points) -> np.ndarray:
+    return 1e3 * np.array([[p.x, p.y, p.z] for p in points]).reshape(-1, 3)
+
+
+def plot_backbone(markers, n_tubes: int | None, path: Path) -> Path:
+    """Fig. 2a: backbones at the time nodes (sections coloured by tube count) and the tip trace."""
+    from matplotlib.lines import Line2D
+
+    plt, fig = _figure(figsize=(6, 5.5))
+    ax = fig.add_subplot(projection="3d")
+    legend = {}
+    everything = [np.zeros((1, 3))]
+    for m in markers.markers:
+        if m.ns == "backbone" and len(m.points) > 1:
+            xyz = _xyz_mm(m.points)
+            ax.plot(*xyz.T, color=_rgba(m.color), linewidth=1.6 if m.color.a >= 1 else 0.9)
+            if n_tubes:
+                tubes = m.id % n_tubes + 1
+                legend.setdefault(tubes, (m.color.r, m.color.g, m.color.b))
+        elif m.ns in ("tip_trace", "path") and len(m.points) > 1:
+            xyz = _xyz_mm(m.points)
+            ax.plot(*xyz.T, color=_rgba(m.color)[:3], linewidth=1.2,
+                    linestyle="-" if m.ns == "tip_trace" else "--")
+            legend.setdefault(m.ns, _rgba(m.color)[:3])
+        elif m.ns == "target":
+            xyz = _xyz_mm([m.pose.position])
+            ax.scatter(*xyz.T, s=60, color=_rgba(m.color)[:3], edgecolors="k", depthshade=False)
+            legend.setdefault("target", _rgba(m.color)[:3])
+        else:
+            continue
+        everything.append(xyz)
+    _equal_axes(ax, np.vstack(everything))
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.set_zlabel("z [mm]")
+    ax.set_title("Backbone evolution")
+    labels = {"tip_trace": "tip trace", "path": "requested path", "target": "target"}
+    handles = [Line2D([], [], color=c, marker="o" if k == "target" else None,
+                      linestyle="none" if k == "target" else "-",
+                      label=labels.get(k, f"{k} tube{'s' if k != 1 else ''}"))
+               for k, c in sorted(legend.items(), key=_legend_order)]
+    ax.legend(handles=handles, loc="upper left", fontsize=8)
+    return _save(plt, fig, path)
+
+
+def _legend_order(item) -> tuple:
+    """Sections by descending tube count, then tip trace, path, target."""
+    key = item[0]
+    if isinstance(key, int):
+        return (0, -key)
+    return (1, ("tip_trace", "path", "target").index(key))
+
+
+def _equal_axes(ax, xyz: np.ndarray) -> None:
+    lo, hi = xyz.min(axis=0), xyz.max(axis=0)
+    centre, half = (lo + hi) / 2, max((hi - lo).max() / 2, 1.0)
+    for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
+        setter(c - half, c + half)
+    ax.set_box_aspect((1, 1, 1))
+
+
+def plot_controls(result, path: Path) -> Path:
+    """Fig. 2b: segment lengths L_k(t) and tube rotations theta_k(t) over pseudo-time."""
+    t, lengths, rotations = controls(result)
+    plt, fig = _figure(figsize=(6, 5))
+    top, bottom = fig.subplots(2, 1, sharex=True)
+    for k in range(lengths.shape[1]):
+        top.plot(t, 1e3 * lengths[:, k], marker=".", label=f"$L_{k + 1}$")
+        bottom.plot(t, np.degrees(rotations[:, k]), marker=".", label=rf"$\theta_{k + 1}$")
+    top.set_ylabel("segment length [mm]")
+    bottom.set_ylabel("rotation [deg]")
+    bottom.set_xlabel("pseudo-time t")
+    top.set_title("Controls y(t)")
+    for ax in (top, bottom):
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8, ncol=lengths.shape[1])
+    return _save(plt, fig, path)
+
+
+def plot_tangent_angle(t: np.ndarray, angles: np.ndarray, path: Path) -> Path:
+    """Fig. 3b: angle between the tip tangent and the target tangent over pseudo-time."""
+    plt, fig = _figure(figsize=(6, 3.5))
+    ax = fig.add_subplot()
+    ax.plot(t, np.degrees(angles), marker=".", color="tab:purple")
+    ax.set_xlabel("pseudo-time t")
+    ax.set_ylabel("tip tangent angle to target [deg]")
+    ax.set_title("Tip orientation")
+    ax.set_ylim(bottom=0)
+    ax.grid(True, alpha=0.3)
+    return _save(plt, fig, path)
+
+
+def _save(plt, fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def plot_bag(bag_path, out_dir, robot_file, recover: bool = False) -> list[Path]:
+    """Write every figure the bag has data for into ``out_dir``; returns the PNG paths."""
+    bag = Bag(bag_path, recover=recover)
+    if bag.message_count == 0:
+        raise BagError(f"{bag_path}: the bag holds no messages")
+    data = load_plan(bag)
+    if data.result is None and data.backbone is None:
+        raise BagError(f"{bag_path}: no {PLAN_RESULT} with control points and no "
+                       f"{PLANNED_BACKBONE} to plot")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    if data.backbone is not None:
+        n_tubes = data.result.n_tubes if data.result is not None else None
+        written.append(plot_backbone(data.backbone, n_tubes, out / "backbone_evolution.png"))
+    if data.result is not None:
+        written.append(plot_controls(data.result, out / "controls.png"))
+        target = tangent_target(data)
+        if target is not None:
+            t, _, _ = controls(data.result)
+            angles = tip_tangent_angles(data.result, robot_file, target)
+            written.append(plot_tangent_angle(t, angles, out / "tip_tangent_angle.png"))
+    return written
