@@ -1,0 +1,43 @@
+"""The plan and paper-tables verbs through a subprocess."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+EXAMPLE = "config/examples/6_3_reorient.yaml"
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "ctcr_planner", *args], capture_output=True,
+                          text=True, timeout=240)
+
+
+def test_plan_prints_json_with_the_documented_keys():
+    done = run("plan", EXAMPLE, "--set", "intervals=4", "--set", "lambda=0.5", "--json")
+    assert done.returncode == 0, done.stderr
+    result = json.loads(done.stdout)
+    for key in ("status", "objective", "M1", "J1", "J2", "J3", "tip_position_error",
+                "tip_tangent_error_deg", "iterations", "solve_time_s", "y"):
+        assert key in result
+    assert result["status"] == "SUCCEEDED"
+    assert len(result["y"]) == 5 and len(result["y"][0]) == 6
+    assert result["y"][0] == pytest.approx([0.04, 0.06, 0.05, 0.5, 3.64, 3.84])   # section 6, SI
+
+
+def test_plan_rejects_an_invalid_override():
+    done = run("plan", EXAMPLE, "--set", "lambda0=-1", "--json")
+    assert done.returncode == 1
+    result = json.loads(done.stdout)
+    assert result["status"] == "INVALID_REQUEST" and "lambda0" in result["message"]
+
+
+def test_paper_tables_prints_both_tables_next_to_the_paper():
+    done = run("paper-tables")
+    assert done.returncode == 0, done.stderr
+    out = done.stdout
+    assert "Table 2" in out and "Table 3" in out
+    for paper_value in ("20.4121", "23.9423", "0.0107", "25.2532", "0.1712"):
+        assert paper_value in out
+    assert out.count("SUCCEEDED") == 8

@@ -1,0 +1,154 @@
+"""Planner: the section 6 examples' properties, verification, warm start, time limit, callback."""
+
+import numpy as np
+import pytest
+
+from ctcr_planner.model import KinematicsError
+from ctcr_planner.ocp import Planner, PlanStatus
+from ctcr_planner.ocp.examples import EXAMPLES_DIR, load_example
+from ctcr_planner.ocp.grid import resample_in_time
+
+M = 5   # intervals: enough for the properties below, small for the test runtime
+
+
+def example(name, *overrides):
+    return load_example(EXAMPLES_DIR / name, [f"intervals={M}", *overrides])
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return Planner(example("6_1_ftl_deviation.yaml").robot, intervals=M)
+
+
+def solve_sweep(planner, name, key, values):
+    results, previous = [], None
+    for value in values:
+        result = planner.solve(example(name, f"{key}={value}").problem, warm_start=previous)
+        assert result.status.has_plan, result.message
+        results.append(result)
+        previous = result
+    return results
+
+
+@pytest.mark.parametrize("name, lambdas", [("6_1_ftl_deviation.yaml", [0, 50, 100, 200]),
+                                           ("6_1_swept_area.yaml", [0, 5, 20])])
+def test_tables_2_and_3_trends_J2_falls_and_J_rises_with_lambda2(planner, name, lambdas):
+    results = solve_sweep(planner, name, "lambda2", lambdas)
+    J2 = [r.J2 for r in results]
+    J = [r.objective for r in results]
+    assert all(a > b for a, b in zip(J2, J2[1:])), J2
+    assert all(a < b for a, b in zip(J, J[1:])), J
+    # lambda2 = 0: the controls are linear in t (section 6.1, Figure 2b)
+    y = results[0].controls
+    assert np.abs(y - (y[0] + np.outer(results[0].times, y[-1] - y[0]))).max() < 1e-6
+
+
+def test_6_1_with_the_deviation_measure_the_robot_retracts_and_extends_again(planner):
+    """Section 6.1: for lambda2 > 0 the robot reduces its length, then extends it in the end."""
+    result = planner.solve(example("6_1_ftl_deviation.yaml", "lambda2=200").problem)
+    l1 = result.controls[:, :3].sum(axis=1)
+    turn = int(np.argmin(l1))
+    assert 0 < turn < M and l1[-1] > l1[turn] + 1e-3
+
+
+def test_optimum_satisfies_the_bvp_at_every_node(planner):
+    result = planner.solve(example("6_1_ftl_deviation.yaml").problem)
+    assert result.status.has_plan
+    assert len(result.backbones) == M + 1
+    for y, backbone in zip(result.controls, result.backbones):
+        cold = planner.model.solve(y)   # stand-alone forward kinematics from its own initial guess
+        assert np.abs(cold.r - backbone.r).max() < 1e-8
+    variables = planner.built_nlp(example("6_1_ftl_deviation.yaml").problem).ocp.variables
+    for y, Xk in zip(result.controls, variables.unpack(result.solver_state.w)[2]):
+        residual = np.asarray(planner.model.residual(Xk, y, planner.model.params))
+        assert np.abs(residual).max() < 1e-9
+
+
+def test_warm_start_reuses_the_built_solver_and_needs_fewer_iterations(planner):
+    first = planner.solve(example("6_1_ftl_deviation.yaml", "lambda2=50").problem)
+    builds = planner.build_count
+    cold = planner.solve(example("6_1_ftl_deviation.yaml", "lambda2=100").problem)
+    warm = planner.solve(example("6_1_ftl_deviation.yaml", "lambda2=100").problem, warm_start=first)
+    assert planner.build_count == builds
+    assert warm.status.has_plan and cold.status.has_plan
+    assert warm.iterations < cold.iterations
+    assert warm.objective == pytest.approx(cold.objective, rel=1e-6)
+
+
+def test_time_limit_gives_time_limit_status(planner):
+    result = planner.solve(example("6_1_ftl_deviation.yaml").problem, time_limit=1e-6)
+    assert result.status == PlanStatus.TIME_LIMIT
+    assert result.backbones is None
+
+
+@pytest.mark.parametrize("answer, status", [(True, PlanStatus.CANCELLED),
+                                            (PlanStatus.PREEMPTED, PlanStatus.PREEMPTED)])
+def test_callback_reports_progress_and_can_stop_the_solve(planner, answer, status):
+    seen = []
+
+    def callback(progress):
+        seen.append(progress)
+        return answer if progress.iteration == 2 else None
+
+    result = planner.solve(example("6_1_ftl_deviation.yaml").problem, callback=callback)
+    assert result.status == status
+    assert [p.iteration for p in seen] == [0, 1, 2]
+    assert all(np.isfinite(p.objective) and p.constraint_violation >= 0 for p in seen)
+    assert seen[0].constraint_violation < 1e-9   # the initial guess is the initial equilibrium
+
+
+@pytest.mark.parametrize("failure", ["no convergence", "other equilibrium"])
+def test_failed_verification_is_a_solver_error(planner, monkeypatch, failure):
+    """The forward kinematics at the nodes (called with the NLP state as X0) fails or disagrees."""
+    solve = planner.model.solve
+
+    def failing_solve(y, X0=None):
+        backbone = solve(y, X0)
+        if X0 is None:   # the initial configuration, before the NLP
+            return backbone
+        if failure == "no convergence":
+            raise KinematicsError("no convergence")
+        backbone.r = backbone.r + 1e-6
+        return backbone
+
+    monkeypatch.setattr(planner.model, "solve", failing_solve)
+    result = planner.solve(example("6_1_ftl_deviation.yaml").problem)
+    assert result.status == PlanStatus.SOLVER_ERROR and "verification" in result.message
+    assert result.backbones is None
+
+
+def test_invalid_request_is_rejected_before_any_solve(planner):
+    builds = planner.build_count
+    result = planner.solve(example("6_1_ftl_deviation.yaml", "lambda2=-1").problem)
+    assert result.status == PlanStatus.INVALID_REQUEST and "lambda2" in result.message
+    result = planner.solve(example("6_1_ftl_deviation.yaml", "initial_controls=[0.5, 3.6, 3.8, 4, 0.6, 0.5]").problem)
+    assert result.status == PlanStatus.INVALID_REQUEST and "length bounds" in result.message
+    assert planner.build_count == builds and result.iterations == 0
+
+
+def tip_angles(result, direction):
+    return np.degrees(np.arccos(np.clip([b.tip_tangent @ direction for b in result.backbones], -1, 1)))
+
+
+def test_6_2_tip_follows_the_line_and_keeps_its_tangent_more_so_for_larger_lambda(planner):
+    results = solve_sweep(planner, "6_2_straight_line.yaml", "lambda", [0, 10])
+    problem = example("6_2_straight_line.yaml").problem
+    line = resample_in_time(problem.path_positions, M)
+    n_tar = problem.path_tangents[0]
+    for result in results:
+        tips = np.array([b.tip_position for b in result.backbones])
+        assert np.linalg.norm(tips - line, axis=1).max() < 0.01    # within 1 cm of a 7 cm line
+        assert tip_angles(result, n_tar).max() < 5.0
+    assert tip_angles(results[1], n_tar).max() < 0.5 * tip_angles(results[0], n_tar).max()
+
+
+def test_6_3_tip_stays_at_the_target_while_the_tangent_turns_to_the_target_direction(planner):
+    result = planner.solve(example("6_3_reorient.yaml").problem)
+    assert result.status.has_plan, result.message
+    problem = example("6_3_reorient.yaml").problem
+    tips = np.array([b.tip_position for b in result.backbones])
+    assert np.linalg.norm(tips - problem.target_position, axis=1).max() < 0.006
+    angles = tip_angles(result, np.array([0.0, 0.0, 1.0]))
+    assert np.all(np.diff(angles) < 0), angles            # turns monotonically towards n_tar
+    assert angles[0] > 10.0 and angles[-1] < 6.0          # from 10.6 deg to ~4 (paper: ~5 deg off)
+    assert np.degrees(result.tip_tangent_error) == pytest.approx(angles[-1], abs=1e-6)
