@@ -1,0 +1,360 @@
+"""planner_node and sim_node in one in-process executor (launch-free; issue 5's acceptance list).
+
+The planner runs with a small m and a short trajectory_duration, the simulator at a high rate, so
+that a plan-and-execute cycle takes a few seconds. Paper example 6.1 (lengths in m, note 10):
+y(0) = L (0.04, 0.06, 0.05), theta (0.5, 3.64, 3.84) (the simulator's default), r_tar =
+(-0.04, 0, 0.10) m.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import PoseStamped, Quaternion
+from nav_msgs.msg import Path
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from visualization_msgs.msg import Marker, MarkerArray
+
+from ctcr_planner.model import KinematicsModel, load_robot
+from ctcr_planner.model.joints import controls_to_joints, joint_names
+from ctcr_planner.msg import ExecutionStatus, PlanProgress, PlanRequest, PlanResult
+from ctcr_planner.nodes.common import resolve_robot_file
+from ctcr_planner.nodes.planner_node import PlannerNode
+from ctcr_planner.nodes.sim_node import PAPER_INITIAL_CONTROLS, SimNode
+from ctcr_planner.nodes.topics import COMPUTE_PLAN_SERVICE, QOS
+from ctcr_planner.srv import ComputePlan
+
+FRAME = "ctcr_base"
+TARGET_6_1 = np.array([-0.04, 0.0, 0.10])
+N_TUBES = 3
+INTERVALS = 5
+DURATION = 0.5          # s, trajectory_duration
+SIM_RATE = 500.0        # Hz
+INTEGRATION_TOLERANCE = 1e-9          # joint units (m, rad)
+TIP_TOLERANCE = 1e-4                  # m, on top of the planned tip error (FK discretisations differ)
+SOLVE_TIMEOUT = 60.0                  # s, NLP build + solve on a loaded machine
+
+OUTPUTS = {"plan_result": PlanResult, "plan_progress": PlanProgress,
+           "planned_trajectory": JointTrajectory, "planned_backbone": MarkerArray,
+           "execution_status": ExecutionStatus, "tip_pose": PoseStamped, "joint_states": JointState}
+INPUTS = {"target_pose": PoseStamped, "target_path": Path, "plan_request": PlanRequest,
+          "planned_trajectory": JointTrajectory}
+
+
+class Graph:
+    """planner_node (and optionally sim_node) plus a user node that records every output."""
+
+    def __init__(self, ros, planner=(), sim=True, sim_params=()):
+        self.ros = ros
+        self.planner = ros.add(PlannerNode(context=ros.context, parameter_overrides=[
+            Parameter("intervals", value=INTERVALS), Parameter("trajectory_duration", value=DURATION),
+            *planner]))
+        self.sim = (ros.add(SimNode(context=ros.context, parameter_overrides=[
+            Parameter("rate_hz", value=SIM_RATE), *sim_params])) if sim else None)
+        self.user = ros.node("user")
+        self.received = defaultdict(list)
+        for topic, msg_type in OUTPUTS.items():
+            self.user.create_subscription(msg_type, topic, self.received[topic].append, QOS[topic])
+        self.publishers = {topic: self.user.create_publisher(msg_type, topic, QOS[topic])
+                           for topic, msg_type in INPUTS.items()}
+
+    def publish(self, topic: str, msg) -> None:
+        publisher = self.publishers[topic]
+        assert self.ros.wait_for_subscribers(publisher), f"nobody subscribes {topic}"
+        publisher.publish(msg)
+
+    def wait_for_joint_state(self) -> None:
+        assert self.ros.spin_until(lambda: self.planner._joint_controls is not None), \
+            "planner got no joint_states"
+
+    def next_result(self, timeout: float = SOLVE_TIMEOUT) -> PlanResult:
+        """The next PlanResult after those already taken (pops it)."""
+        results = self.received["plan_result"]
+        taken = self._taken = getattr(self, "_taken", 0)
+        assert self.ros.spin_until(lambda: len(results) > taken, timeout), "no PlanResult"
+        self._taken += 1
+        return results[taken]
+
+    def latest(self, topic: str, timeout: float = 5.0):
+        """The last message received on ``topic`` (waits for one)."""
+        assert self.ros.spin_until(lambda: self.received[topic], timeout), f"nothing on {topic}"
+        return self.received[topic][-1]
+
+    def after_now(self, topic: str, timeout: float = 5.0):
+        """A message on ``topic`` published after the ones queued now (two more, to be sure)."""
+        messages = self.received[topic]
+        count = len(messages)
+        assert self.ros.spin_until(lambda: len(messages) > count + 1, timeout), f"nothing on {topic}"
+        return messages[-1]
+
+    def wait_for_state(self, state: int, timeout: float = 10.0) -> ExecutionStatus:
+        statuses = self.received["execution_status"]
+        assert self.ros.spin_until(lambda: statuses and statuses[-1].state == state, timeout), \
+            f"execution_status never {state}: {[(s.state, s.message) for s in statuses]}"
+        return statuses[-1]
+
+
+def pose(position, frame=FRAME) -> PoseStamped:
+    msg = PoseStamped()
+    msg.header.frame_id = frame
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(c) for c in position)
+    return msg
+
+
+def plan_request_6_1(request_id: str, intervals: int = INTERVALS, **fields) -> PlanRequest:
+    """Paper 6.1 as a PlanRequest, initial controls given (independent of any joint state)."""
+    values = dict(lambda0=400.0, lambda2=50.0, lambda3=5.0, length_unit=0.1,
+                  position_tolerance=0.01, initial_controls=PAPER_INITIAL_CONTROLS)
+    request = PlanRequest(request_id=request_id, intervals=intervals, **{**values, **fields})
+    request.header.frame_id = FRAME
+    request.target_position.x, request.target_position.z = TARGET_6_1[0], TARGET_6_1[2]
+    return request
+
+
+def final_controls(result: PlanResult) -> np.ndarray:
+    last = result.points[-1]
+    return np.concatenate([last.segment_lengths, last.rotations])
+
+
+def test_target_pose_is_planned_executed_and_reached(ros):
+    graph = Graph(ros)
+    graph.wait_for_joint_state()
+    graph.publish("target_pose", pose(TARGET_6_1))
+    result = graph.next_result()
+    assert result.status == PlanResult.STATUS_SUCCEEDED, result.message
+    assert result.request_id and result.n_tubes == N_TUBES and len(result.points) == INTERVALS + 1
+    np.testing.assert_allclose(np.concatenate([result.points[0].segment_lengths,
+                                               result.points[0].rotations]),
+                               PAPER_INITIAL_CONTROLS, atol=1e-12)
+
+    trajectory = graph.latest("planned_trajectory")
+    assert trajectory.joint_names == joint_names(N_TUBES)
+    times = [p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in trajectory.points]
+    np.testing.assert_allclose(times, np.linspace(0, DURATION, INTERVALS + 1), atol=1e-9)
+    np.testing.assert_allclose(trajectory.points[-1].positions,
+                               controls_to_joints(final_controls(result), N_TUBES), atol=1e-12)
+    check_plan_markers(graph.latest("planned_backbone"), INTERVALS + 1)
+
+    done = graph.wait_for_state(ExecutionStatus.STATE_SUCCEEDED)
+    assert not done.clamped and done.progress == 1.0
+    final_joints = np.array(graph.after_now("joint_states").position)
+    np.testing.assert_allclose(final_joints, controls_to_joints(final_controls(result), N_TUBES),
+                               atol=INTEGRATION_TOLERANCE, rtol=0)
+    tip = graph.after_now("tip_pose").pose.position
+    tip_error = np.linalg.norm(np.array([tip.x, tip.y, tip.z]) - TARGET_6_1)
+    assert tip_error <= result.tip_position_error + TIP_TOLERANCE
+    assert 0 < result.tip_position_error < 0.01
+
+
+def check_plan_markers(markers: MarkerArray, nodes: int) -> None:
+    """DELETEALL first; backbone sections coloured by tube count; tip trace through every node."""
+    assert markers.markers[0].action == Marker.DELETEALL
+    by_ns = defaultdict(list)
+    for marker in markers.markers[1:]:
+        assert marker.header.frame_id == FRAME
+        by_ns[marker.ns].append(marker)
+    assert set(by_ns) == {"backbone", "tip_trace", "target"}
+    colours = {0: (0, 0, 0), 1: (0.85, 0.1, 0.1), 2: (0.1, 0.2, 0.9)}   # by 3 - tubes in section
+    for marker in by_ns["backbone"]:
+        tubes = marker.id % N_TUBES + 1
+        assert (marker.color.r, marker.color.g, marker.color.b) == pytest.approx(colours[3 - tubes])
+    assert {m.id // N_TUBES for m in by_ns["backbone"]} == set(range(nodes))
+    assert len(by_ns["tip_trace"][0].points) == nodes
+    assert by_ns["target"][0].pose.position.x == pytest.approx(TARGET_6_1[0])
+
+
+def quaternion_with_z_axis(n) -> Quaternion:
+    """The shortest rotation taking e3 to the unit vector n (n != -e3)."""
+    k = np.sqrt(2.0 + 2.0 * n[2])
+    return Quaternion(x=-n[1] / k, y=n[0] / k, z=0.0, w=(1.0 + n[2]) / k)
+
+
+def straight_path(start, end, poses: int = 10, tangent=(0.0, 0.0, 1.0)) -> Path:
+    """Poses evenly spaced from start to end, each with the z axis ``tangent``."""
+    path = Path()
+    path.header.frame_id = FRAME
+    orientation = quaternion_with_z_axis(np.asarray(tangent, float))
+    for s in np.linspace(0.0, 1.0, poses):
+        stamped = pose((1 - s) * np.asarray(start) + s * np.asarray(end))
+        stamped.pose.orientation = orientation
+        path.poses.append(stamped)
+    return path
+
+
+def test_target_path_gives_a_path_tracking_plan(ros):
+    """6.2-like: the tip follows the straight line from its initial point to r_tar."""
+    robot = load_robot(resolve_robot_file("robots/table1.yaml"))
+    start = KinematicsModel(robot).solve(PAPER_INITIAL_CONTROLS)
+    end = np.array([-0.001, 0.012, 0.078])
+    graph = Graph(ros, planner=[Parameter("lambda0", value=5.0), Parameter("lambda2", value=0.0),
+                                Parameter("lambda_orientation", value=0.1)])
+    graph.wait_for_joint_state()
+    path = straight_path(start.tip_position, end, tangent=start.tip_tangent)
+    graph.publish("target_path", path)
+    result = graph.next_result()
+    assert result.status in (PlanResult.STATUS_SUCCEEDED, PlanResult.STATUS_UNREACHABLE), result.message
+    assert result.tip_tangent_error < 0.1     # rad: the tangent term of J1 holds the direction
+    # The planned tip trace stays near the requested line (it is the J1 term that keeps it there).
+    markers = {m.ns: m for m in graph.latest("planned_backbone").markers}
+    trace = np.array([[p.x, p.y, p.z] for p in markers["tip_trace"].points])
+    line = np.array([[p.x, p.y, p.z] for p in markers["path"].points])
+    nodes = start.tip_position + np.linspace(0, 1, INTERVALS + 1)[:, None] * (end - start.tip_position)
+    assert np.linalg.norm(trace - nodes, axis=1).max() < 0.01   # without J1: 19 mm
+    assert len(line) == len(path.poses)
+
+
+def test_service_gives_the_same_answer_as_the_topic(ros_any_executor):
+    ros = ros_any_executor
+    graph = Graph(ros, sim=False)
+    graph.publish("plan_request", plan_request_6_1("by-topic"))
+    by_topic = graph.next_result()
+    client = graph.user.create_client(ComputePlan, COMPUTE_PLAN_SERVICE)
+    assert ros.spin_until(client.service_is_ready)
+    future = client.call_async(ComputePlan.Request(request=plan_request_6_1("by-service")))
+    assert ros.spin_until(future.done, SOLVE_TIMEOUT), "no service response"
+    by_service = future.result().result
+    assert (by_topic.request_id, by_service.request_id) == ("by-topic", "by-service")
+    assert by_topic.status == by_service.status == PlanResult.STATUS_SUCCEEDED
+    assert by_service.objective == pytest.approx(by_topic.objective, rel=1e-9)
+    np.testing.assert_allclose([final_controls(by_service)], [final_controls(by_topic)], atol=1e-9)
+    assert graph.next_result().request_id == "by-service"   # also published on plan_result
+
+
+def bad_plan_inputs():
+    """(topic, message, words expected in the INVALID_REQUEST message) for every bad input."""
+    nan_request = plan_request_6_1("nan")
+    nan_request.target_position.y = float("nan")
+    inf_request = plan_request_6_1("inf")
+    inf_request.lambda2 = float("inf")
+    bad_mode = plan_request_6_1("mode", orientation_mode=7)
+    bad_initial = plan_request_6_1("initial")
+    bad_initial.initial_controls = [0.04, 0.06]
+    return [
+        ("target_pose", pose([float("nan"), 0.0, 0.1]), "nan"),
+        ("target_pose", pose([float("inf"), 0.0, 0.1]), "inf"),
+        ("target_pose", pose(TARGET_6_1, frame="world"), "frame"),
+        ("target_pose", pose(TARGET_6_1, frame=""), "frame"),
+        ("target_pose", pose([0.0, 0.0, 3.0]), "out of reach"),
+        ("target_path", Path(header=pose(TARGET_6_1).header), "empty"),
+        ("plan_request", nan_request, "nan"),
+        ("plan_request", inf_request, "inf"),
+        ("plan_request", bad_mode, "orientation_mode"),
+        ("plan_request", bad_initial, "initial_controls"),
+    ]
+
+
+def test_every_bad_input_gets_its_error_and_the_next_request_succeeds(ros):
+    graph = Graph(ros, planner=[Parameter("orientation_mode", value="tangent")])
+    graph.wait_for_joint_state()
+    tilted = pose(TARGET_6_1)
+    tilted.pose.orientation.w = 0.0
+    for topic, msg, words in bad_plan_inputs() + [("target_pose", tilted, "unit quaternion")]:
+        graph.publish(topic, msg)
+        result = graph.next_result(timeout=5.0)
+        assert result.status == PlanResult.STATUS_INVALID_REQUEST, (topic, result.message)
+        assert words in result.message.lower(), (topic, result.message)
+        assert not result.points
+    assert not graph.received["planned_trajectory"]
+    graph.publish("plan_request", plan_request_6_1("valid-after-bad"))
+    result = graph.next_result()
+    assert (result.request_id, result.status) == ("valid-after-bad", PlanResult.STATUS_SUCCEEDED)
+
+
+def test_no_joint_state_is_an_invalid_request(ros):
+    graph = Graph(ros, sim=False)
+    graph.publish("target_pose", pose(TARGET_6_1))
+    result = graph.next_result(timeout=5.0)
+    assert result.status == PlanResult.STATUS_INVALID_REQUEST
+    assert "no joint_states" in result.message
+
+
+def test_a_request_during_a_solve_preempts_it(ros):
+    graph = Graph(ros, sim=False)
+    progress = graph.received["plan_progress"]
+    # A slow solve: many intervals and a strong volume weight (many IPOPT iterations).
+    graph.publish("plan_request", plan_request_6_1("slow", intervals=60, lambda2=200.0))
+    assert ros.spin_until(lambda: any(p.request_id == "slow" for p in progress), SOLVE_TIMEOUT)
+    graph.publish("plan_request", plan_request_6_1("fast"))
+    first, second = graph.next_result(), graph.next_result()
+    assert (first.request_id, first.status) == ("slow", PlanResult.STATUS_PREEMPTED), first.message
+    assert "fast" in first.message and not first.points
+    assert (second.request_id, second.status) == ("fast", PlanResult.STATUS_SUCCEEDED), second.message
+    ros.spin_for(0.2)
+    assert len(graph.received["plan_result"]) == 2     # exactly one result per request
+
+
+def test_parameters_are_validated_when_changed(ros):
+    graph = Graph(ros, sim=False)
+    planner = graph.planner
+    cases = {
+        "volume_measure": ("swept_volume", "one of"),
+        "orientation_mode": ("sideways", "one of"),
+        "intervals": (0, "range"),
+        "lambda2": (-1.0, "range"),
+        "frame_id": ("", "empty"),
+        "reference_controls": ([0.04, 0.06, 0.05, 0.5, 3.64, 3.84], "follow-the-leader"),
+        "robot_file": ("robots/two_tubes.yaml", "read-only"),
+    }
+    for name, (value, words) in cases.items():
+        outcome = planner.set_parameters([Parameter(name, value=value)])[0]
+        assert not outcome.successful and words in outcome.reason.lower(), (name, outcome.reason)
+    assert planner.set_parameters([Parameter("volume_measure", value="swept_area")])[0].successful
+    descriptor = planner.describe_parameter("lambda0")
+    assert isinstance(descriptor, ParameterDescriptor) and descriptor.description
+    assert descriptor.floating_point_range[0].to_value > 0
+
+
+def bad_trajectories():
+    """(trajectory, words expected in the rejection) for every malformed trajectory."""
+    names = joint_names(N_TUBES)
+    start = controls_to_joints(PAPER_INITIAL_CONTROLS, N_TUBES).tolist()
+
+    def trajectory(points, joint_names_=names):
+        return JointTrajectory(joint_names=joint_names_, points=[
+            JointTrajectoryPoint(positions=p, velocities=v, time_from_start=t) for p, v, t in points])
+
+    zero, one = Duration(sec=0), Duration(sec=1)
+    rest = [0.0] * len(names)
+    return [
+        (trajectory([(start, rest, zero)], names[:-1] + ["elbow"]), "unknown joint"),
+        (trajectory([]), "no points"),
+        (trajectory([(start, rest, zero), (start, [float("nan")] + rest[1:], one)]), "nan"),
+        (trajectory([(start, rest, one), (start, rest, zero)]), "increase"),
+        (trajectory([(start, rest[:2], zero)]), "values"),
+        (trajectory([(start, [], zero)]), "velocities"),
+    ]
+
+
+def test_sim_rejects_bad_trajectories_and_then_executes_a_good_one(ros):
+    graph = Graph(ros, sim=True)
+    sim = graph.sim
+    start = sim.joints.copy()
+    graph.wait_for_state(ExecutionStatus.STATE_IDLE)
+    for msg, words in bad_trajectories():
+        count = len(graph.received["execution_status"])
+        graph.publish("planned_trajectory", msg)
+        assert ros.spin_until(lambda: len(graph.received["execution_status"]) > count)
+        status = graph.received["execution_status"][-1]
+        assert status.state == ExecutionStatus.STATE_REJECTED, status.message
+        assert words in status.message.lower(), status.message
+    np.testing.assert_array_equal(sim.joints, start)
+
+    # A good one that drives tube 3 past its maximum length: executed, clamped and reported.
+    names = joint_names(N_TUBES)
+    velocity = [0.0] * len(names)
+    velocity[names.index("tube3_extension")] = 0.2     # m/s over 0.5 s: 0.05 -> 0.15 > 0.11 m
+    good = JointTrajectory(joint_names=names, points=[
+        JointTrajectoryPoint(positions=start.tolist(), velocities=velocity, time_from_start=Duration()),
+        JointTrajectoryPoint(positions=start.tolist(), velocities=velocity,
+                             time_from_start=Duration(nanosec=500_000_000))])
+    graph.publish("planned_trajectory", good)
+    done = graph.wait_for_state(ExecutionStatus.STATE_SUCCEEDED)
+    assert done.clamped and done.clamped_joints == ["tube3_extension"]
+    assert sim.joints[names.index("tube3_extension")] == pytest.approx(0.11)
+    assert sim.joints[names.index("tube2_extension")] == start[names.index("tube2_extension")]
