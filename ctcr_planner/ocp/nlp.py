@@ -20,9 +20,10 @@ w_k) and f_interval = lambda2 swept area (15) + lambda3 (1/m) |v_k|^2 (J3).
 Derivatives: every node and interval quantity is one SX Function whose gradient, Jacobian and
 Lagrangian Hessian are generated symbolically once (CasADi AD, CSE'd) and mapped over the nodes
 and intervals; :class:`TranscribedOcp` assembles them into the NLP's block (tri)diagonal Jacobian
-and Hessian and hands them to ``nlpsol`` as ``grad_f``, ``jac_g`` and ``hess_lag``. Build time is
-therefore independent of m, and evaluation is one pass of compiled-to-VM SX code per block
-(measured in bench/ocp.py against CasADi's own MX and expanded-SX derivatives).
+and Hessian and hands them to ``nlpsol`` as ``grad_f``, ``jac_g`` and ``hess_lag``. The symbolic work is
+therefore independent of m (only the sparse MX assembly grows with m), and evaluation is one pass
+of SX code per block. bench/ocp.py compares this with CasADi's own MX AD (about 2x slower solves)
+and with expanding the whole NLP to SX (slightly faster solves, but a build growing with m).
 
 The FTL reference y_FTL of (13) is built into the NLP (``FollowTheLeaderCurve`` takes numeric
 controls), so it is part of the structure; everything else is a parameter (:class:`ParameterLayout`).
@@ -42,9 +43,9 @@ from .grid import trapezoid_weights
 from .problem import VolumeMeasure
 
 # Smoothing of the norms in (13) and (15) (note 12), in the objective's length unit (resp. its
-# square), chosen by measurement (closing note of the issue): the bias is at most eps * l_1 per
-# node, < 0.3 % of the paper's J2 values; much smaller values make the Hessian stiff near the base,
-# where the distance and the area density vanish, and cost IPOPT iterations.
+# square), chosen by measurement on 6.1: the bias is at most eps * l_1 per node; eps = 1e-4 moves
+# J2 by 0.2 % against eps = 1e-5 (1e-3: by 2 %), while smaller eps make the Hessian stiff near the
+# base, where the distance and the area density vanish, and cost IPOPT iterations.
 DISTANCE_SMOOTHING = 1e-4
 AREA_SMOOTHING = 1e-6
 
