@@ -152,3 +152,14 @@ def test_6_3_tip_stays_at_the_target_while_the_tangent_turns_to_the_target_direc
     assert np.all(np.diff(angles) < 0), angles            # turns monotonically towards n_tar
     assert angles[0] > 10.0 and angles[-1] < 6.0          # from 10.6 deg to ~4 (paper: ~5 deg off)
     assert np.degrees(result.tip_tangent_error) == pytest.approx(angles[-1], abs=1e-6)
+
+
+def test_tangent_cone_path_constraint_holds_at_every_node(planner):
+    """(16): a 3 deg cone about the initial tangent stops 6.3's turn (unconstrained: ~6.5 deg)."""
+    free = planner.solve(example("6_3_reorient.yaml").problem)
+    coned = planner.solve(example("6_3_reorient.yaml",
+                                  "cone={axis: initial_tangent, half_angle_deg: 3.0}").problem)
+    assert coned.status.has_plan, coned.message
+    axis = coned.backbones[0].tip_tangent
+    assert tip_angles(free, axis).max() > 5.0
+    assert tip_angles(coned, axis).max() <= 3.0 + 1e-6
