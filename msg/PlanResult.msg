@@ -7,6 +7,7 @@ uint8 STATUS_TIME_LIMIT=2         # the planning time limit was hit; controls ar
 uint8 STATUS_INVALID_REQUEST=3    # rejected before solving (see message); no plan
 uint8 STATUS_SOLVER_ERROR=4       # the solver failed or its answer failed verification; no plan
 uint8 STATUS_PREEMPTED=5          # cancelled by a newer request; no plan
+uint8 STATUS_CANCELLED=6          # stopped on the caller's request (or planner shutdown); no plan
 
 # request_id of the PlanRequest this answers.
 string request_id
