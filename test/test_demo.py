@@ -1,0 +1,358 @@
+"""The main job (``python -m ctcr_planner demo``, README: ``scripts/run_demo.sh``) end to end.
+
+The demo runs as a subprocess in its own session, in ``--short`` mode, on the test run's private
+ROS domain. It starts the installed sim_node, planner_node and recorder_node (``ros2 run``
+launchers), so these tests exercise the installed package (``scripts/run_tests.sh`` installs the
+current sources first). Checked: exit status, the run folder (a bag that ``rosbags`` reads, with
+the PlanResult; PNGs; plan_result.json), that the printed summary, the JSON and the recorded
+PlanResult agree, and that SIGINT/SIGTERM at each stage leave no process behind and a readable bag.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import queue
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+RUN_TIMEOUT = 120.0          # one --short run takes ~10 s on 2 cores once set up
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+SUMMARY_FIELDS = {            # summary label -> PlanResult field
+    "objective J": "objective", "M1 final tip": "m1", "J1 path": "j1", "J2 volume": "j2",
+    "J3 rates": "j3", "tip position error": "tip_position_error",
+    "tip tangent error": "tip_tangent_error", "iterations": "iterations", "solve time": "solve_time",
+}
+
+
+# ---- helpers -------------------------------------------------------------------------------------
+
+class DemoProcess:
+    """``python -m ctcr_planner demo ARGS`` in its own session, stdout read line by line."""
+
+    def __init__(self, args: list[str], env: dict):
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "ctcr_planner", "demo", *args], cwd=REPO, env=env,
+            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            start_new_session=True)
+        self.lines: list[str] = []
+        self._queue: queue.Queue = queue.Queue()
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.process.stdout:
+            self._queue.put(line.rstrip("\n"))
+        self._queue.put(None)
+
+    def wait_for_line(self, pattern: str, timeout: float = RUN_TIMEOUT) -> str:
+        """The first (new) output line matching ``pattern``; fails on timeout or end of output."""
+        regex = re.compile(pattern)
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                line = self._queue.get(timeout=max(deadline - time.monotonic(), 0.01))
+            except queue.Empty:
+                pytest.fail(f"no line matching {pattern!r} within {timeout} s:\n{self.output}")
+            if line is None:
+                self._queue.put(None)
+                pytest.fail(f"demo ended before a line matching {pattern!r}:\n{self.output}")
+            self.lines.append(line)
+            if regex.search(line):
+                return line
+
+    def finish(self, timeout: float = RUN_TIMEOUT) -> int:
+        try:
+            status = self.process.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.kill()
+            pytest.fail(f"demo did not finish within {timeout} s:\n{self.output}")
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:   # drain the reader
+            try:
+                line = self._queue.get(timeout=0.5)
+            except queue.Empty:
+                continue
+            if line is None:
+                break
+            self.lines.append(line)
+        return status
+
+    def kill(self) -> None:
+        for pgid in [self.process.pid, *self.child_pids()]:
+            try:
+                os.killpg(pgid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        self.process.wait(timeout=10)
+
+    @property
+    def output(self) -> str:
+        return "\n".join(self.lines)
+
+    def child_pids(self) -> dict[str, int]:
+        """Node processes the demo reported (``  <node>: pid N, log ...``)."""
+        pids = {}
+        for line in self.lines:
+            match = re.search(r"\]\s+(\w+_node): pid (\d+)", line)
+            if match:
+                pids[match.group(1)] = int(match.group(2))
+        return pids
+
+
+def sessions_and_groups() -> list[tuple[int, int, int, str]]:
+    """(pid, pgid, sid, state) of every process, from /proc."""
+    rows = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+            except OSError:
+                continue
+            fields = stat[stat.rindex(")") + 2:].split()
+            rows.append((int(entry), int(fields[2]), int(fields[3]), fields[0]))
+    return rows
+
+
+def assert_nodes_stopped(demo: DemoProcess) -> None:
+    """The demo itself stopped every node it started (not their parent-death signal), the
+    recorder last."""
+    stopped = [m.group(1) for m in re.finditer(r"^\[demo\] (\w+_node) stopped \((.*)\)", demo.output, re.M)]
+    assert sorted(stopped) == sorted(demo.child_pids()), demo.output
+    if "recorder_node" in stopped:
+        assert stopped[-1] == "recorder_node", demo.output
+
+
+def assert_nothing_left(demo: DemoProcess) -> None:
+    """No process in the demo's session or in any node's session/process group, zombies included
+    (the demo must reap its children), and no reported node pid alive."""
+    ids = {demo.process.pid, *demo.child_pids().values()}
+    deadline = time.monotonic() + 5.0   # the kernel may need a moment after the last exit
+    while True:
+        left = [row for row in sessions_and_groups() if row[1] in ids or row[2] in ids]
+        if not left or time.monotonic() > deadline:
+            break
+        time.sleep(0.1)
+    assert not left, f"processes left behind (pid, pgid, sid, state): {left}\n{demo.output}"
+
+
+def read_bag(bag_dir: Path) -> dict[str, list]:
+    """Every message of the bag decoded by rosbags' AnyReader, per topic."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    messages: dict[str, list] = {}
+    with AnyReader([bag_dir], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        for connection, _, raw in reader.messages():
+            messages.setdefault(connection.topic, []).append(reader.deserialize(raw, connection.msgtype))
+    return messages
+
+
+def scalar_fields(plan: dict) -> dict:
+    return {k: v for k, v in plan.items() if k not in ("points", "header")}
+
+
+def same_number(a, b) -> bool:
+    """Equal, with JSON's null standing for a non-finite float."""
+    if a is None or b is None:
+        return (a is None or not math.isfinite(a)) and (b is None or not math.isfinite(b))
+    return a == b
+
+
+@pytest.fixture
+def demo_env():
+    env = dict(os.environ)
+    env.pop("ROS_DOMAIN_ID", None)
+    return env
+
+
+def demo_args(tmp_path: Path, ros_domain: int, *extra: str) -> list[str]:
+    return ["--short", "--out", str(tmp_path / "run"), "--domain-id", str(ros_domain), *extra]
+
+
+# ---- a full short run --------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory, ros_domain):
+    """One complete ``demo --short`` run (shared by the checks below)."""
+    tmp_path = tmp_path_factory.mktemp("demo")
+    domain = ros_domain
+    env = dict(os.environ)
+    started = time.monotonic()
+    demo = DemoProcess(demo_args(tmp_path, domain), env)
+    status = demo.finish()
+    return demo, status, tmp_path / "run", time.monotonic() - started
+
+
+def test_short_run_succeeds_and_fills_the_run_folder(short_run):
+    demo, status, run_dir, wall = short_run
+    assert status == 0, demo.output
+    assert_nodes_stopped(demo)
+    assert "recorder_node stopped (exit status 0)" in demo.output
+    assert_nothing_left(demo)
+    assert set(demo.child_pids()) == {"sim_node", "planner_node", "recorder_node"}, demo.output
+    assert (run_dir / "bag" / "bag_0.mcap").is_file() and (run_dir / "bag" / "metadata.yaml").is_file()
+    pngs = sorted(run_dir.glob("*.png"))
+    assert len(pngs) >= 2, f"{pngs}\n{demo.output}"
+    for png in pngs:
+        data = png.read_bytes()
+        assert data.startswith(PNG_MAGIC) and len(data) > 10_000, png
+    for node in ("sim_node", "planner_node", "recorder_node"):
+        assert (run_dir / "logs" / f"{node}.log").is_file()
+    assert any(line.startswith("solving  iteration") for line in demo.lines), demo.output
+    assert any(line.startswith("executing [") and "100.0 %" in line for line in demo.lines)
+    assert f"run folder          {run_dir}" in demo.output
+    assert wall < RUN_TIMEOUT
+
+
+def test_bag_holds_the_whole_session_and_the_plan_result(short_run):
+    demo, status, run_dir, _ = short_run
+    assert status == 0, demo.output
+    messages = read_bag(run_dir / "bag")
+    for topic in ("/plan_request", "/plan_progress", "/plan_result", "/planned_trajectory",
+                  "/execution_status", "/joint_states", "/tip_pose"):
+        assert messages.get(topic), f"{topic} missing from the bag: {sorted(messages)}"
+    assert len(messages["/plan_request"]) == 1 and len(messages["/plan_result"]) == 1
+    assert messages["/plan_result"][0].request_id == messages["/plan_request"][0].request_id
+    states = [s.state for s in messages["/execution_status"]]
+    assert 2 in states, f"no SUCCEEDED execution status in the bag: {states}"
+
+
+def test_summary_json_and_bag_agree(short_run):
+    demo, status, run_dir, _ = short_run
+    assert status == 0, demo.output
+    recorded = read_bag(run_dir / "bag")["/plan_result"][0]
+    plan = json.loads((run_dir / "plan_result.json").read_text())
+    # plan_result.json is the received message, field by field, equal to the recorded one
+    for name, value in scalar_fields(plan).items():
+        assert same_number(value, getattr(recorded, name)) if isinstance(value, float) or value is None \
+            else value == getattr(recorded, name), name
+    assert plan["status"] == 0
+    assert plan["header"]["stamp"] == {"sec": recorded.header.stamp.sec,
+                                       "nanosec": recorded.header.stamp.nanosec}
+    assert len(plan["points"]) == len(recorded.points) > 1
+    for mine, theirs in zip(plan["points"], recorded.points):
+        assert mine["t"] == theirs.t
+        assert mine["segment_lengths"] == list(theirs.segment_lengths)
+        assert mine["rotations"] == list(theirs.rotations)
+    # the printed summary shows these numbers (6 significant digits)
+    for label, name in SUMMARY_FIELDS.items():
+        match = re.search(rf"^\s*{re.escape(label)}\s+(\S+)", demo.output, re.M)
+        assert match, f"summary line {label!r} missing:\n{demo.output}"
+        value = getattr(recorded, name)
+        expected = str(value) if isinstance(value, int) else f"{value:.6g}"
+        assert match.group(1) == expected, (label, match.group(1), value)
+    assert re.search(r"^status\s+SUCCEEDED", demo.output, re.M), demo.output
+    execution = float(re.search(r"^execution time\s+(\S+)", demo.output, re.M).group(1))
+    assert 0.9 <= execution <= 3.0, execution   # --short: a 1 s trajectory
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["status"] == "SUCCEEDED" and summary["objective"] == plan["objective"]
+
+
+# ---- interruption at every stage ------------------------------------------------------------------
+
+STAGES = {
+    # stage: the output line after which the signal is sent
+    "startup": r"recorder_node: pid \d+",
+    "waiting for nodes": r"waiting for the nodes",
+    "solve": r"^solving  iteration",
+    "execution": r"^executing \[",
+}
+
+
+@pytest.mark.parametrize("stage,signum", [("startup", signal.SIGINT),
+                                          ("waiting for nodes", signal.SIGINT),
+                                          ("solve", signal.SIGINT),
+                                          ("execution", signal.SIGINT),
+                                          ("execution", signal.SIGTERM)])
+def test_a_signal_at_any_stage_leaves_no_process_and_a_readable_bag(tmp_path, ros_domain, demo_env,
+                                                                     stage, signum):
+    demo = DemoProcess(demo_args(tmp_path, ros_domain, "--no-plots"), demo_env)
+    try:
+        demo.wait_for_line(STAGES[stage])
+        os.kill(demo.process.pid, signum)
+        status = demo.finish(timeout=60)
+    finally:
+        if demo.process.poll() is None:
+            demo.kill()
+    assert status == 128 + signum, demo.output
+    assert f"interrupted by {signal.Signals(signum).name}" in demo.output
+    assert_nodes_stopped(demo)
+    assert_nothing_left(demo)
+    bag = tmp_path / "run" / "bag"
+    if stage in ("solve", "execution"):
+        assert (bag / "metadata.yaml").is_file(), demo.output
+    if (bag / "bag_0.mcap").exists():
+        messages = read_bag(bag)   # the recorder was stopped cleanly: the bag is complete
+        if stage in ("solve", "execution"):
+            assert messages.get("/plan_request"), sorted(messages)
+
+
+def test_an_unreachable_target_fails_with_a_clear_message(tmp_path, ros_domain, demo_env):
+    demo = DemoProcess(demo_args(tmp_path, ros_domain, "--no-plots", "--target", "1", "1", "1"),
+                       demo_env)
+    status = demo.finish()
+    assert status == 1, demo.output
+    assert re.search(r"^status\s+INVALID_REQUEST", demo.output, re.M), demo.output
+    assert "error: the plan failed: status INVALID_REQUEST" in demo.output
+    assert "out of reach" in demo.output
+    assert_nodes_stopped(demo)
+    assert_nothing_left(demo)
+    assert read_bag(tmp_path / "run" / "bag")["/plan_result"][0].status == 3
+
+
+def test_bad_options_fail_before_starting_anything(tmp_path, demo_env):
+    demo = DemoProcess(["--example", "no_such_example", "--out", str(tmp_path / "run")], demo_env)
+    assert demo.finish() == 1
+    assert "example 'no_such_example' not found" in demo.output
+    assert not demo.child_pids()
+
+
+# ---- the request the demo sends ----------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", ["6_1_ftl_deviation", "6_1_swept_area", "6_2_straight_line",
+                                  "6_3_reorient"])
+def test_request_carries_the_example_problem(name):
+    """The planner node reads back the example's problem from the demo's PlanRequest (the node's
+    own conversion), node values of the path included."""
+    from ctcr_planner.demo import FRAME_ID, request_from_problem, resolve_example
+    from ctcr_planner.nodes.plan_messages import problem_from_request
+    from ctcr_planner.ocp.examples import load_example
+    from ctcr_planner.ocp.grid import resample_directions, resample_in_time
+
+    example = load_example(resolve_example(name))
+    problem = example.problem
+    request = request_from_problem(problem, example.intervals, FRAME_ID)
+    assert request.header.frame_id == FRAME_ID and request.intervals == example.intervals
+    back = problem_from_request(request, problem.request_id, None, [9.0] * 6, 1.0)
+    for field in ("initial_controls", "target_position", "target_tangent", "target_quaternion",
+                  "cone_axis"):
+        mine, theirs = getattr(problem, field), getattr(back, field)
+        if mine is None:
+            continue
+        np.testing.assert_allclose(theirs, mine, rtol=0, atol=1e-12, err_msg=field)
+    if problem.reference_controls is not None:
+        np.testing.assert_allclose(back.reference_controls, problem.reference_controls, atol=1e-12)
+    assert back.weights == problem.weights
+    assert (back.orientation_mode, back.volume_measure) == (problem.orientation_mode,
+                                                            problem.volume_measure)
+    assert (back.length_unit, back.position_tolerance, back.cone_half_angle) == (
+        problem.length_unit, problem.position_tolerance, problem.cone_half_angle)
+    m = example.intervals
+    if problem.path_positions is None:
+        assert back.path_positions is None
+    else:
+        np.testing.assert_allclose(resample_in_time(back.path_positions, m),
+                                   resample_in_time(problem.path_positions, m), atol=1e-12)
+    if problem.path_tangents is not None:
+        np.testing.assert_allclose(resample_directions(back.path_tangents, m),
+                                   resample_directions(problem.path_tangents, m), atol=1e-12)
