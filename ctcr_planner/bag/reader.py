@@ -157,8 +157,8 @@ class Bag:
 
     def _iter_recovering(self, file, stream, topics):
         try:
-            for schema, channel, message in NonSeekingReader(stream, validate_crcs=True) \
-                    .iter_messages():
+            reader = NonSeekingReader(stream, validate_crcs=True)
+            for schema, channel, message in reader.iter_messages(log_time_order=False):
                 if topics is None or channel.topic in topics:
                     yield schema, channel, message
         except _READ_ERRORS:
