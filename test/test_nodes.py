@@ -129,6 +129,10 @@ def test_target_pose_is_planned_executed_and_reached(ros):
     result = graph.next_result()
     assert result.status == PlanResult.STATUS_SUCCEEDED, result.message
     assert result.request_id and result.n_tubes == N_TUBES and len(result.points) == INTERVALS + 1
+    ros.spin_for(0.1)
+    progress = [p for p in graph.received["plan_progress"] if p.request_id == result.request_id]
+    assert [p.iteration for p in progress] == list(range(result.iterations + 1))
+    assert progress[-1].objective == pytest.approx(result.objective, rel=1e-6)
     np.testing.assert_allclose(np.concatenate([result.points[0].segment_lengths,
                                                result.points[0].rotations]),
                                PAPER_INITIAL_CONTROLS, atol=1e-12)
@@ -266,12 +270,46 @@ def test_every_bad_input_gets_its_error_and_the_next_request_succeeds(ros):
     assert (result.request_id, result.status) == ("valid-after-bad", PlanResult.STATUS_SUCCEEDED)
 
 
-def test_no_joint_state_is_an_invalid_request(ros):
+def joint_state(controls, names=None) -> JointState:
+    return JointState(name=names or joint_names(N_TUBES),
+                      position=controls_to_joints(controls, N_TUBES).tolist())
+
+
+def test_the_initial_condition_is_the_last_good_joint_state(ros):
     graph = Graph(ros, sim=False)
+    joint_pub = graph.user.create_publisher(JointState, "joint_states", QOS["joint_states"])
+    assert ros.wait_for_subscribers(joint_pub)
+    nan_state = joint_state(PAPER_INITIAL_CONTROLS)
+    nan_state.position[0] = float("nan")
+    for ignored in (nan_state, joint_state(PAPER_INITIAL_CONTROLS, names=["a", "b", "c", "d", "e", "f"])):
+        joint_pub.publish(ignored)
+    ros.spin_for(0.2)
     graph.publish("target_pose", pose(TARGET_6_1))
     result = graph.next_result(timeout=5.0)
     assert result.status == PlanResult.STATUS_INVALID_REQUEST
     assert "no joint_states" in result.message
+
+    start = np.array(PAPER_INITIAL_CONTROLS) + [0.0, 0.0, 0.005, 0.0, 0.0, 0.1]
+    joint_pub.publish(joint_state(start))
+    assert ros.spin_until(lambda: graph.planner._joint_controls is not None)
+    graph.publish("target_pose", pose(TARGET_6_1))
+    result = graph.next_result()
+    assert result.status == PlanResult.STATUS_SUCCEEDED, result.message
+    first = result.points[0]
+    np.testing.assert_allclose(np.concatenate([first.segment_lengths, first.rotations]), start,
+                               atol=1e-12)
+
+
+def test_the_time_limit_holds(ros):
+    graph = Graph(ros, sim=False)
+    limit = 0.05
+    graph.publish("plan_request", plan_request_6_1("limited", lambda2=200.0, time_limit=limit))
+    result = graph.next_result()
+    assert result.status == PlanResult.STATUS_TIME_LIMIT, result.message
+    assert result.solve_time < limit + 0.5
+    assert len(result.points) == INTERVALS + 1     # the last iterate, but no trajectory
+    ros.spin_for(0.2)
+    assert not graph.received["planned_trajectory"]
 
 
 def test_a_request_during_a_solve_preempts_it(ros):

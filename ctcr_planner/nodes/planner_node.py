@@ -23,7 +23,7 @@ from __future__ import annotations
 import itertools
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, Vector3
@@ -111,14 +111,14 @@ class PlanJob:
     """One accepted request: the problem for the planner and what the outputs need."""
 
     request_id: str
-    problem: PlanProblem
+    problem: PlanProblem | None        # None for a request answered without solving
     intervals: int
     time_limit: float
     duration: float
     received: float                    # time.monotonic() at reception
     future: Future | None = None       # completed with the PlanResult message (service calls)
     preempted_by: str | None = None    # set (under the node's lock) to stop the running solve
-    answered: bool = field(default=False)
+    answered: bool = False
 
 
 class PlannerNode(Node):
@@ -349,11 +349,7 @@ class PlannerNode(Node):
         job.answered = True
         header = Header(stamp=self.get_clock().now().to_msg(), frame_id=self._parameter("frame_id"))
         message = result_message(result, header, self.n_tubes)
-        status = PlanStatus(message.status).name
-        self.get_logger().info(
-            f"request {job.request_id}: {status} (J = {result.objective:.6g}, tip error "
-            f"{1e3 * result.tip_position_error:.3f} mm, {result.iterations} iterations, solve "
-            f"{result.solve_time:.3f} s): {result.message}")
+        self.get_logger().info(f"request {job.request_id}: {_summary(message)}")
         if result.status.has_plan:
             self._trajectory_pub.publish(trajectory_message(result, header, self.n_tubes, job.duration))
             self._marker_pub.publish(plan_markers(header, result.backbones, self.n_tubes,
@@ -375,6 +371,16 @@ class PlannerNode(Node):
             self._lock.notify()
         self._worker.join(timeout=30.0)
         super().destroy_node()
+
+
+def _summary(message: PlanResultMsg) -> str:
+    """One log line of a PlanResult: status, and the solve's numbers if it ran."""
+    status = PlanStatus(message.status).name
+    if message.iterations == 0:
+        return f"{status}: {message.message}"
+    return (f"{status} (J = {message.objective:.6g}, tip error "
+            f"{1e3 * message.tip_position_error:.3f} mm, {message.iterations} iterations, solve "
+            f"{message.solve_time:.3f} s): {message.message}")
 
 
 def main(args=None) -> int:

@@ -199,10 +199,12 @@ class SimNode(Node):
             times, positions, velocities = check_trajectory(msg, self.n_tubes)
         except TrajectoryRejected as exc:
             self.get_logger().error(f"trajectory rejected: {exc}")
-            self._publish_status(ExecutionStatus.STATE_REJECTED, f"rejected: {exc}", msg.header.stamp)
+            self._publish_status(ExecutionStatus.STATE_REJECTED, f"rejected: {exc}",
+                                 stamp=msg.header.stamp)
             return
         if self.execution is not None:
-            self._publish_status(ExecutionStatus.STATE_ABORTED, "replaced by a newer trajectory")
+            self._publish_status(ExecutionStatus.STATE_ABORTED, "replaced by a newer trajectory",
+                                 self.execution)
         start_error = np.abs(positions[0] - self.joints).max()
         if start_error > START_MISMATCH_WARNING:
             self.get_logger().warning(
@@ -211,7 +213,7 @@ class SimNode(Node):
         self.execution = Execution(VelocityProfile(times, velocities), msg.header.stamp, positions[-1])
         self.get_logger().info(f"executing a trajectory of {len(times)} points over "
                                f"{self.execution.profile.duration:.3g} s")
-        self._publish_status(ExecutionStatus.STATE_EXECUTING, "executing")
+        self._publish_status(ExecutionStatus.STATE_EXECUTING, "executing", self.execution)
 
     def _integrate(self) -> None:
         """One fixed step of the integration, then joint_states."""
@@ -242,30 +244,30 @@ class SimNode(Node):
         error = np.abs(self.joints - execution.final_positions).max()
         message = f"trajectory completed; max deviation from its last point {error:.3g}"
         self.get_logger().info(message)
-        self._publish_status(ExecutionStatus.STATE_SUCCEEDED, message, execution=execution)
+        self._publish_status(ExecutionStatus.STATE_SUCCEEDED, message, execution)
 
     # ---- outputs ---------------------------------------------------------------------------------
 
     def _header(self) -> Header:
         return Header(stamp=self.get_clock().now().to_msg(), frame_id=self.frame_id)
 
-    def _publish_status(self, state: int, message: str, stamp: Time | None = None,
-                        execution: Execution | None = None) -> None:
-        execution = execution or self.execution
+    def _publish_status(self, state: int, message: str, execution: Execution | None = None,
+                        stamp: Time | None = None) -> None:
+        """ExecutionStatus of ``execution`` (progress, clamps), or of the trajectory ``stamp``."""
         status = ExecutionStatus(header=self._header(), state=state, message=message)
         if execution is not None:
             status.trajectory_stamp = execution.stamp
             status.progress = execution.progress
             status.clamped = bool(execution.clamped)
             status.clamped_joints = sorted(execution.clamped)
-        if stamp is not None:
+        elif stamp is not None:
             status.trajectory_stamp = stamp
         self._status_pub.publish(status)
 
     def _visualize(self) -> None:
         """tip_pose and backbone markers of the current state; periodic status while executing."""
         if self.execution is not None:
-            self._publish_status(ExecutionStatus.STATE_EXECUTING, "executing")
+            self._publish_status(ExecutionStatus.STATE_EXECUTING, "executing", self.execution)
         try:
             self._backbone = self._forward_kinematics()
         except KinematicsError as exc:
