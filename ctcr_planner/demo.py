@@ -228,18 +228,29 @@ class Child:
 
 
 def stop_children(children: list[Child], timeout: float, console: Console,
-                  hurry=lambda: False, signum: int = signal.SIGINT) -> None:
-    """SIGINT to every child's process group, wait up to ``timeout`` s (less if ``hurry()``),
-    then SIGKILL whatever is left of the groups, and reap."""
+                  hurry=lambda: False, hurry_timeout: float = 0.0,
+                  signum: int = signal.SIGINT) -> None:
+    """SIGINT to every child's process group, wait up to ``timeout`` s (at most ``hurry_timeout``
+    more once ``hurry()`` turns true: a second Ctrl-C), then SIGKILL whatever is left of the
+    groups, and reap."""
     live = [c for c in children if c.alive_members()]
     for child in live:
         child.signal_group(signum)
-    deadline = time.monotonic() + timeout
-    while any(c.alive_members() for c in live) and time.monotonic() < deadline and not hurry():
+    start = time.monotonic()
+    deadline = start + timeout
+    hurried = False
+    while any(c.alive_members() for c in live) and time.monotonic() < deadline:
+        if hurry() and not hurried:
+            hurried = True
+            deadline = min(deadline, time.monotonic() + hurry_timeout)
+            console.say("second stop signal: "
+                        + (f"waiting at most {hurry_timeout:g} s more" if hurry_timeout
+                           else "killing now"))
         time.sleep(0.05)
     for child in live:
         if child.alive_members():
-            console.say(f"{child.name} did not stop within {timeout:g} s: killing its process group")
+            console.say(f"{child.name} did not stop after {time.monotonic() - start:.1f} s: "
+                        "killing its process group")
             child.signal_group(signal.SIGKILL)
     for child in live:
         if child.process is not None:
@@ -425,14 +436,14 @@ class Demo:
         self.executor = None
         self.observed = Observed()
         self.run_dir: Path | None = None
+        self.executed = False   # a plan was executed and recorded: the bag has something to plot
+        self.started = time.monotonic()
 
     # -- signals --
 
     def _on_signal(self, signum, _frame) -> None:
         if self.stopping:
-            if not self.hurry:
-                self.hurry = True
-                self.console.say(f"{signal.Signals(signum).name} again: killing the nodes now")
+            self.hurry = True   # reported by stop_children (no printing in a signal handler)
             return
         if self.stop_signal is None:
             self.stop_signal = signum
@@ -465,10 +476,12 @@ class Demo:
             self._shutdown()
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
-        if status == 0 and not self.args.no_plots:
-            status = self._plots()
+        if self.executed and status in (0, 1) and not self.args.no_plots:
+            status = self._plots() or status
         if self.run_dir is not None:
-            self.console.say(f"run folder: {self.run_dir}")
+            outcome = "done" if status == 0 else f"failed (exit status {status})"
+            self.console.say(f"{outcome} in {time.monotonic() - self.started:.1f} s; "
+                             f"run folder: {self.run_dir}")
         return status
 
     def _run(self) -> int:
@@ -526,6 +539,7 @@ class Demo:
         t_sent = time.monotonic()
         self.request_publisher.publish(request)
         result = self._wait_for_result(request.request_id, t_sent)
+        time_to_result = time.monotonic() - t_sent
         from ctcr_planner.msg import PlanResult as PlanResultMsg
         names = {getattr(PlanResultMsg, n): n.removeprefix("STATUS_")
                  for n in dir(PlanResultMsg) if n.startswith("STATUS_")}
@@ -538,8 +552,9 @@ class Demo:
             self.console.say(f"executing the plan on the simulated robot ({duration:g} s)")
             execution_time = self._wait_for_execution(duration)
             self.sleep(0.5)   # let the recorder take the last messages off the wire
-        self._write_results(result, status_name, execution_time, example, domain)
-        self._print_summary(result, status_name, execution_time, example)
+            self.executed = True
+        self._write_results(result, status_name, execution_time, time_to_result, example, domain)
+        self._print_summary(result, status_name, execution_time, time_to_result, example)
         if result.status != PlanResultMsg.STATUS_SUCCEEDED:
             raise DemoError(f"the plan failed: status {status_name}: {result.message}")
         return 0
@@ -738,7 +753,8 @@ class Demo:
 
     # -- results --
 
-    def _summary_rows(self, result, status_name: str, execution_time, example) -> list[tuple]:
+    def _summary_rows(self, result, status_name: str, execution_time, time_to_result,
+                      example) -> list[tuple]:
         unit = example.problem.length_unit
         unit_text = "m" if unit == 1.0 else f"{unit:g} m"
         tangent = result.tip_tangent_error
@@ -753,14 +769,15 @@ class Demo:
              f"m ({result.tip_position_error * 1e3:.3g} mm)"),
             ("tip tangent error", fmt(tangent), f"rad ({math.degrees(tangent):.3g} deg)"),
             ("iterations", fmt(int(result.iterations)), ""),
-            ("solve time", fmt(result.solve_time), "s"),
+            ("solve time", fmt(result.solve_time), "s (IPOPT)"),
+            ("request to result", f"{time_to_result:.3g}", "s (wall clock: set-up, solve, checks)"),
             ("execution time", "-" if execution_time is None else fmt(execution_time),
              "s" if execution_time is not None else "not executed"),
             ("run folder", str(self.run_dir), ""),
         ]
 
-    def _print_summary(self, result, status_name, execution_time, example) -> None:
-        rows = self._summary_rows(result, status_name, execution_time, example)
+    def _print_summary(self, result, status_name, execution_time, time_to_result, example) -> None:
+        rows = self._summary_rows(result, status_name, execution_time, time_to_result, example)
         width = max(len(r[0]) for r in rows)
         value_width = max(len(r[1]) for r in rows[:-1])
         rule = "-" * (width + value_width + 30)
@@ -771,7 +788,8 @@ class Demo:
             self.console.print(f"{label:<{width}}  {value:<{value_width}}  {note}".rstrip())
         self.console.print(rule)
 
-    def _write_results(self, result, status_name, execution_time, example, domain) -> None:
+    def _write_results(self, result, status_name, execution_time, time_to_result, example,
+                       domain) -> None:
         plan = message_to_dict(result)
         (self.run_dir / "plan_result.json").write_text(json.dumps(plan, indent=1) + "\n")
         summary = {
@@ -779,7 +797,8 @@ class Demo:
             "request_id": result.request_id,
             **{k: plan[k] for k in ("objective", "m1", "j1", "j2", "j3", "tip_position_error",
                                     "tip_tangent_error", "iterations", "solve_time")},
-            "execution_time": execution_time, "length_unit": example.problem.length_unit,
+            "execution_time": execution_time, "time_to_result": time_to_result,
+            "length_unit": example.problem.length_unit,
             "target_position": [float(c) for c in example.problem.target_position],
             "ros_domain_id": domain, "run_folder": str(self.run_dir), "bag": str(self.bag_dir),
         }
@@ -796,7 +815,8 @@ class Demo:
             recorder = [c for c in self.children if c.name == "recorder_node"]
             if recorder and recorder[0].alive_members():
                 self.console.say("stopping recorder_node (finishing the bag)")
-            stop_children(recorder, 20.0, self.console, hurry=lambda: self.hurry)
+            stop_children(recorder, 20.0, self.console, hurry=lambda: self.hurry,
+                          hurry_timeout=3.0)   # the bag is finished in well under a second
         if self.node is not None:
             self.executor.shutdown(timeout_sec=1.0)
             self.node.destroy_node()

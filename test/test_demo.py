@@ -269,17 +269,23 @@ STAGES = {
 }
 
 
-@pytest.mark.parametrize("stage,signum", [("startup", signal.SIGINT),
-                                          ("waiting for nodes", signal.SIGINT),
-                                          ("solve", signal.SIGINT),
-                                          ("execution", signal.SIGINT),
-                                          ("execution", signal.SIGTERM)])
+@pytest.mark.parametrize("stage,signum,repeat", [("startup", signal.SIGINT, 1),
+                                                 ("waiting for nodes", signal.SIGINT, 1),
+                                                 ("solve", signal.SIGINT, 1),
+                                                 ("execution", signal.SIGINT, 1),
+                                                 ("execution", signal.SIGTERM, 1),
+                                                 ("execution", signal.SIGINT, 3)],
+                         ids=["startup", "waiting", "solve", "execution", "sigterm", "ctrl-c-x3"])
 def test_a_signal_at_any_stage_leaves_no_process_and_a_readable_bag(tmp_path, ros_domain, demo_env,
-                                                                     stage, signum):
+                                                                     stage, signum, repeat):
+    """Interrupted (repeat > 1: Ctrl-C pressed again while it stops), the demo still stops every
+    node itself, the recorder last and cleanly, and exits 128 + signal."""
     demo = DemoProcess(demo_args(tmp_path, ros_domain, "--no-plots"), demo_env)
     try:
         demo.wait_for_line(STAGES[stage])
-        os.kill(demo.process.pid, signum)
+        for _ in range(repeat):
+            os.kill(demo.process.pid, signum)
+            time.sleep(0.1)
         status = demo.finish(timeout=60)
     finally:
         if demo.process.poll() is None:
@@ -291,6 +297,7 @@ def test_a_signal_at_any_stage_leaves_no_process_and_a_readable_bag(tmp_path, ro
     bag = tmp_path / "run" / "bag"
     if stage in ("solve", "execution"):
         assert (bag / "metadata.yaml").is_file(), demo.output
+        assert "recorder_node stopped (exit status 0)" in demo.output
     if (bag / "bag_0.mcap").exists():
         messages = read_bag(bag)   # the recorder was stopped cleanly: the bag is complete
         if stage in ("solve", "execution"):
