@@ -78,7 +78,8 @@ def test_sigkill_loses_at_most_the_open_chunk(ros_localhost, process_env, tmp_pa
     numbers = _numbers(recovered.messages())
     per_chunk = CHUNK_SIZE // PAYLOAD + 1
     assert recovered.truncated
-    assert numbers == list(range(len(numbers))), "complete chunks, in order, nothing twice"
+    missing = sorted(set(range(len(numbers))) - set(numbers))
+    assert numbers == list(range(len(numbers))), f"not in order or a gap: missing {missing}"
     assert 200 - per_chunk <= len(numbers) < 200, "only the open chunk is lost"
     # an independent reader and decoder read the same complete chunks
     with open(file, "rb") as stream:

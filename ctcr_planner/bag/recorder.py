@@ -91,7 +91,7 @@ class BagRecorder:
 
     def __init__(self, node, bag_dir, *, include=(), exclude=(), compression: str = "none",
                  chunk_size: int = 1 << 20, discovery_period: float = 1.0,
-                 flush_period: float = 1.0, queue_depth: int = 100):
+                 flush_period: float = 1.0, queue_depth: int = 1000):
         if compression not in COMPRESSION:
             raise ValueError(f"compression must be one of {sorted(COMPRESSION)}, not {compression!r}")
         self.node = node

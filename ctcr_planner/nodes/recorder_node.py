@@ -37,7 +37,7 @@ class RecorderNode(Node):
         self.declare_parameter("chunk_size", 1 << 20)
         self.declare_parameter("discovery_period", 1.0)
         self.declare_parameter("flush_period", 1.0)
-        self.declare_parameter("queue_depth", 100)
+        self.declare_parameter("queue_depth", 1000)
         param = self.get_parameter
         self.recorder = BagRecorder(
             self, param("bag").value or default_bag_dir(),
