@@ -22,7 +22,8 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ctcr_planner.model import KinematicsModel, load_robot
-from ctcr_planner.model.joints import controls_to_joints, joint_names
+from ctcr_planner.model.joints import (clamp_joints, controls_to_joints, joint_names,
+                                       joints_to_controls, order_by_name)
 from ctcr_planner.msg import ExecutionStatus, PlanProgress, PlanRequest, PlanResult
 from ctcr_planner.nodes.common import resolve_robot_file
 from ctcr_planner.nodes.planner_node import PlannerNode
@@ -45,6 +46,24 @@ OUTPUTS = {"plan_result": PlanResult, "plan_progress": PlanProgress,
            "execution_status": ExecutionStatus, "tip_pose": PoseStamped, "joint_states": JointState}
 INPUTS = {"target_pose": PoseStamped, "target_path": Path, "plan_request": PlanRequest,
           "planned_trajectory": JointTrajectory}
+
+
+def test_joint_convention_round_trip_names_and_limits():
+    robot = load_robot(resolve_robot_file("robots/table1.yaml"))
+    y = np.array(PAPER_INITIAL_CONTROLS)
+    joints = controls_to_joints(y, N_TUBES)
+    np.testing.assert_allclose(joints, [0.15, 0.11, 0.05, 0.5, 3.64, 3.84])   # l_k = L_k + ... + L_N
+    np.testing.assert_allclose(joints_to_controls(joints, N_TUBES), y, atol=1e-15)
+    names = joint_names(N_TUBES)
+    assert names[0] == "tube1_extension" and names[N_TUBES] == "tube1_rotation"
+    shuffled = names[::-1] + ["gripper"]
+    np.testing.assert_array_equal(order_by_name(shuffled, list(joints[::-1]) + [9.0], N_TUBES), joints)
+    with pytest.raises(ValueError, match="missing joints"):
+        order_by_name(names[1:], joints[1:], N_TUBES)
+    clamped, moved = clamp_joints(robot, [0.4, 0.05, 0.08, 0.0, 0.0, 0.0])
+    np.testing.assert_allclose(clamped[:N_TUBES], [0.33, 0.08, 0.08])   # l_1 <= 0.33, l_2 >= l_3
+    assert moved == ["tube1_extension", "tube2_extension"]
+    assert clamp_joints(robot, [0.33 + 1e-10, 0.11, 0.05, 0, 0, 0])[1] == []   # solver tolerance
 
 
 class Graph:
@@ -364,6 +383,7 @@ def bad_trajectories():
         (trajectory([]), "no points"),
         (trajectory([(start, rest, zero), (start, [float("nan")] + rest[1:], one)]), "nan"),
         (trajectory([(start, rest, one), (start, rest, zero)]), "increase"),
+        (trajectory([(start, rest, Duration(sec=-1))]), ">= 0"),
         (trajectory([(start, rest[:2], zero)]), "values"),
         (trajectory([(start, [], zero)]), "velocities"),
     ]

@@ -16,6 +16,8 @@ import numpy as np
 
 from .robot import Robot
 
+CLAMP_REPORT_TOLERANCE = 1e-8   # [m]
+
 
 def joint_names(n_tubes: int) -> list[str]:
     """Joint names in y order: ``tube1_extension..tubeN_extension, tube1_rotation..tubeN_rotation``."""
@@ -60,11 +62,13 @@ def order_by_name(names: Sequence[str], values: Sequence[float], n_tubes: int) -
     return np.array([values[index[name]] for name in joint_names(n_tubes)], dtype=float)
 
 
-def clamp_joints(robot: Robot, joints) -> tuple[np.ndarray, list[str]]:
+def clamp_joints(robot: Robot, joints, report_tolerance: float = CLAMP_REPORT_TOLERANCE
+                 ) -> tuple[np.ndarray, list[str]]:
     """Project joint positions onto the length bounds (9): 0 <= l_N <= ... <= l_1, l_k <= max_k.
 
     Works from the outermost tube inwards: l_N into [0, max_N], then l_k into [l_{k+1}, max_k].
-    Rotations are unbounded. Returns the clamped joints and the names of the joints that moved.
+    Rotations are unbounded. Returns the clamped joints and the names of the joints that moved by
+    more than ``report_tolerance`` [m] (a plan on a bound may exceed it by the solver's tolerance).
     """
     n = robot.n_tubes
     l, theta = _split(joints, n)
@@ -73,5 +77,5 @@ def clamp_joints(robot: Robot, joints) -> tuple[np.ndarray, list[str]]:
     for k in range(n - 1, -1, -1):
         clamped[k] = min(max(clamped[k], lower), robot.max_lengths[k])
         lower = clamped[k]
-    names = [joint_names(n)[k] for k in range(n) if clamped[k] != l[k]]
+    names = [joint_names(n)[k] for k in range(n) if not abs(clamped[k] - l[k]) <= report_tolerance]
     return np.concatenate([clamped, theta]), names

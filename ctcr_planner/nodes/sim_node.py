@@ -130,6 +130,8 @@ def check_trajectory(msg: JointTrajectory, n_tubes: int) -> tuple[np.ndarray, np
     times, positions, velocities = np.array(times), np.array(positions), np.array(velocities)
     if not (np.all(np.isfinite(positions)) and np.all(np.isfinite(velocities))):
         raise TrajectoryRejected("positions or velocities contain NaN or inf")
+    if times[0] < 0:
+        raise TrajectoryRejected(f"time_from_start must be >= 0, got {times[0]} s")
     if len(times) > 1 and np.any(np.diff(times) <= 0):
         raise TrajectoryRejected(f"time_from_start must increase strictly, got {times.tolist()} s")
     return times, positions, velocities
