@@ -7,8 +7,9 @@ time, send time as publish time, and the ``rosbag2`` metadata record.
 
 Durability: every byte the MCAP writer emits goes straight to the operating system, and the
 writer emits a chunk only when it closes (full, or ``flush_period`` old). A recorder that is
-killed loses at most its open chunk; :func:`ctcr_planner.bag.reader.iter_raw` with
-``recover=True`` (or any non-seeking MCAP reader) reads the complete ones.
+killed loses at most its open chunk; ``Bag(path, recover=True)`` (ctcr_planner.bag.reader) or
+any non-seeking MCAP reader reads the complete ones. Subscriptions keep ``queue_depth`` messages
+(keep-last) so that bursts are not dropped on the reader side.
 """
 
 from __future__ import annotations
