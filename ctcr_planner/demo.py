@@ -115,38 +115,48 @@ def run_demo(args) -> int:
 # ---- terminal output -----------------------------------------------------------------------------
 
 class Console:
-    """Stage messages and one updating progress line (plain lines when stdout is not a TTY)."""
+    """Stage messages and one updating progress line (plain lines when stdout is not a TTY).
+
+    Output errors (a closed pipe: ``demo | head``) are swallowed, so they never cut the shutdown short.
+    """
 
     def __init__(self, stream=None):
         self.stream = stream or sys.stdout
-        self.tty = self.stream.isatty()
+        try:
+            self.tty = self.stream.isatty()
+        except (AttributeError, ValueError):
+            self.tty = False
         self._line_open = False
         self._last_plain = None
 
+    def _write(self, text: str) -> None:
+        try:
+            self.stream.write(text)
+            self.stream.flush()
+        except (OSError, ValueError):
+            pass
+
     def say(self, text: str) -> None:
-        self.end_line()
-        print(f"[demo] {text}", file=self.stream, flush=True)
+        self.print(f"[demo] {text}")
 
     def progress(self, text: str, key=None) -> None:
         """Show ``text`` as the progress line; without a TTY print it when ``key`` changes."""
         if self.tty:
-            self.stream.write("\r\x1b[K" + text)
-            self.stream.flush()
+            self._write("\r\x1b[K" + text)
             self._line_open = True
         elif key is None or key != self._last_plain:
             self._last_plain = key
-            print(text, file=self.stream, flush=True)
+            self._write(text + "\n")
 
     def end_line(self) -> None:
         if self._line_open:
-            self.stream.write("\n")
-            self.stream.flush()
+            self._write("\n")
             self._line_open = False
         self._last_plain = None
 
     def print(self, text: str = "") -> None:
         self.end_line()
-        print(text, file=self.stream, flush=True)
+        self._write(text + "\n")
 
 
 def progress_bar(fraction: float, width: int = 30) -> str:
@@ -492,13 +502,15 @@ class Demo:
         example_path = resolve_example(args.example)
         try:
             example = load_example(example_path, example_overrides(example_path, args))
-        except (InvalidProblem, KeyError, ValueError, OSError) as exc:
-            raise DemoError(f"cannot load example {example_path}: {exc}") from exc
+        except Exception as exc:   # noqa: BLE001 - any bad file content is the user's input error
+            detail = str(exc) if isinstance(exc, InvalidProblem) else f"{type(exc).__name__}: {exc}"
+            raise DemoError(f"cannot load example {example_path}: {detail}") from exc
         self.check_signal()
         duration = SHORT_DURATION if args.short else args.duration
         if not duration > 0:
             raise DemoError(f"--duration must be > 0, got {duration}")
         robot_file = (example_path.parent / example.data["robot"]).resolve()
+        self.robot_file = robot_file
         domain = args.domain_id if args.domain_id is not None else random.randint(1, 101)
         if not 0 <= domain <= 101:
             raise DemoError(f"--domain-id must be in 0..101, got {domain}")
@@ -834,10 +846,8 @@ class Demo:
     def _plots(self) -> int:
         from ctcr_planner.bag.plots import plot_bag
         self.console.say("writing plots")
-        robot_file = (resolve_example(self.args.example).parent
-                      / yaml.safe_load(resolve_example(self.args.example).read_text())["robot"])
         try:
-            paths = plot_bag(self.bag_dir, self.run_dir, str(robot_file.resolve()))
+            paths = plot_bag(self.bag_dir, self.run_dir, str(self.robot_file))
         except KeyboardInterrupt:
             self.console.say("interrupted while plotting")
             return 130

@@ -305,7 +305,9 @@ def test_a_signal_at_any_stage_leaves_no_process_and_a_readable_bag(tmp_path, ro
 
 
 def test_an_unreachable_target_fails_with_a_clear_message(tmp_path, ros_domain, demo_env):
-    demo = DemoProcess(demo_args(tmp_path, ros_domain, "--no-plots", "--target", "1", "1", "1"),
+    """Also: the simulator starts in the example's y(0) (here overridden; [theta, L] in 0.1 m)."""
+    demo = DemoProcess(demo_args(tmp_path, ros_domain, "--no-plots", "--target", "1", "1", "1",
+                                 "--set", "initial_controls=[0.6, 3.5, 3.9, 0.45, 0.55, 0.5]"),
                        demo_env)
     status = demo.finish()
     assert status == 1, demo.output
@@ -314,7 +316,15 @@ def test_an_unreachable_target_fails_with_a_clear_message(tmp_path, ros_domain, 
     assert "out of reach" in demo.output
     assert_nodes_stopped(demo)
     assert_nothing_left(demo)
-    assert read_bag(tmp_path / "run" / "bag")["/plan_result"][0].status == 3
+    messages = read_bag(tmp_path / "run" / "bag")
+    assert messages["/plan_result"][0].status == 3
+    assert list(messages["/plan_request"][0].initial_controls) == pytest.approx(
+        [0.045, 0.055, 0.05, 0.6, 3.5, 3.9], abs=1e-12)
+    joints = dict(zip(messages["/joint_states"][0].name, messages["/joint_states"][0].position))
+    assert joints == pytest.approx({"tube1_extension": 0.15, "tube2_extension": 0.105,
+                                    "tube3_extension": 0.05, "tube1_rotation": 0.6,
+                                    "tube2_rotation": 3.5, "tube3_rotation": 3.9}, abs=1e-12)
+    assert not (tmp_path / "run" / "summary.json").read_text().count("NaN")   # strict JSON
 
 
 def test_bad_options_fail_before_starting_anything(tmp_path, demo_env):
