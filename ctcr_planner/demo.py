@@ -635,13 +635,16 @@ class Demo:
         obs = self.observed
         self.request_publisher = self.node.create_publisher(PlanRequest, "plan_request",
                                                             QOS["plan_request"])
-        self.node.create_subscription(PlanProgress, "plan_progress", obs.progress.append,
-                                      QOS["plan_progress"])
-        self.node.create_subscription(PlanResult, "plan_result", self._on_result, QOS["plan_result"])
-        self.node.create_subscription(JointTrajectory, "planned_trajectory", self._on_trajectory,
-                                      QOS["planned_trajectory"])
-        self.node.create_subscription(ExecutionStatus, "execution_status", obs.statuses.append,
-                                      QOS["execution_status"])
+        create = self.node.create_subscription
+        self.subscriptions = {
+            "plan_progress": create(PlanProgress, "plan_progress", obs.progress.append,
+                                    QOS["plan_progress"]),
+            "plan_result": create(PlanResult, "plan_result", self._on_result, QOS["plan_result"]),
+            "planned_trajectory": create(JointTrajectory, "planned_trajectory",
+                                         self._on_trajectory, QOS["planned_trajectory"]),
+            "execution_status": create(ExecutionStatus, "execution_status", obs.statuses.append,
+                                       QOS["execution_status"]),
+        }
 
     def _on_result(self, msg) -> None:
         if self.observed.result is None and msg.request_id == getattr(self, "request_id", None):
@@ -693,6 +696,9 @@ class Demo:
                 missing.append(f"recorder subscribed to {topic}")
         if self.request_publisher.get_subscription_count() < 2:
             missing.append("plan_request matched by planner and recorder")
+        for topic, subscription in self.subscriptions.items():
+            if subscription.get_publisher_count() < 1:
+                missing.append(f"our {topic} subscription matched")
         return missing
 
     # -- request, progress, result --

@@ -327,6 +327,16 @@ def test_an_unreachable_target_fails_with_a_clear_message(tmp_path, ros_domain, 
     assert not (tmp_path / "run" / "summary.json").read_text().count("NaN")   # strict JSON
 
 
+def test_the_readme_command_sets_up_and_runs_the_demo_verb():
+    """scripts/run_demo.sh sources env.sh (idempotent: nothing to do after run_tests.sh) and
+    execs the demo verb with its arguments."""
+    completed = subprocess.run(["bash", str(REPO / "scripts" / "run_demo.sh"), "--help"],
+                               capture_output=True, text=True, timeout=600)
+    assert completed.returncode == 0, completed.stderr
+    assert "usage: python -m ctcr_planner demo" in completed.stdout
+    assert "--short" in completed.stdout and "--example FILE" in completed.stdout
+
+
 def test_bad_options_fail_before_starting_anything(tmp_path, demo_env):
     demo = DemoProcess(["--example", "no_such_example", "--out", str(tmp_path / "run")], demo_env)
     assert demo.finish() == 1
