@@ -291,3 +291,38 @@ def test_ftl_curve_is_differentiable(robot, sym):
 def test_ftl_rejects_non_planar_configuration(robot):
     with pytest.raises(ValueError, match="follow-the-leader"):
         FollowTheLeaderCurve(robot, Y_PAPER)
+
+
+@pytest.mark.parametrize("y_ftl", [Y_FTL, [0.1, 0.0, 0.02, 0.3, 0.3, 0.3 + np.pi],
+                                   [0.05, 0.05, 0.05, 1.0, 1.0 + np.pi, 1.0]])
+def test_ftl_curve_with_symbolic_reference_matches_solve(robot, model, y_ftl):
+    """One Function of (s, y_FTL): a symbolic reference evaluates to the numeric curve's values."""
+    y_sym = ca.MX.sym("y_ftl", 6)
+    s = np.linspace(0.0, 0.25, 26)
+    r = ca.Function("r", [y_sym], [FollowTheLeaderCurve(robot, y_sym).position(s)])
+    assert np.abs(np.array(r(y_ftl)).T - FollowTheLeaderCurve(robot, y_ftl).position(s)).max() < 1e-15
+    b = model.solve(y_ftl)
+    on_backbone = ca.Function("rb", [y_sym], [FollowTheLeaderCurve(robot, y_sym).position(b.s)])
+    assert np.abs(np.array(on_backbone(y_ftl)).T - b.r).max() < 5e-9   # RK4 error of solve
+
+
+def test_ftl_curve_derivative_in_the_reference_matches_finite_differences(robot):
+    y_sym, s = ca.SX.sym("y_ftl", 6), np.array([0.02, 0.07, 0.13, 0.2])
+    r = ca.vec(FollowTheLeaderCurve(robot, y_sym).position(s))
+    f = ca.Function("r", [y_sym], [r, ca.jacobian(r, y_sym)])   # the arc formulas hold for any y
+    for y in (Y_FTL, np.array([0.0, 0.0, 0.0, 0.2, 0.2, 0.2 + np.pi])):
+        fd = np.column_stack([np.array(f(y + h)[0] - f(y - h)[0]).ravel() / 2e-7
+                              for h in 1e-7 * np.eye(6)])
+        assert np.abs(np.array(f(y)[1]) - fd).max() < 1e-6
+
+
+def test_ftl_curve_is_smooth_at_zero_curvature():
+    """A straight segment (u = 0) is exact, and the derivative in y is finite there (Taylor branch)."""
+    straight = load_robot(ROBOTS / "table1.yaml")
+    straight = type(straight)(tubes=tuple(type(t)(t.K11, t.K33, (0.0, 0.0, 0.0), t.max_length)
+                                          for t in straight.tubes))
+    y_sym = ca.SX.sym("y_ftl", 6)
+    r = FollowTheLeaderCurve(straight, y_sym).position(np.array([0.05, 0.2]))
+    f = ca.Function("f", [y_sym], [r, ca.jacobian(ca.vec(r), y_sym)])
+    value, jac = (np.array(v) for v in f(Y_FTL))
+    assert np.abs(value.T - [[0, 0, 0.05], [0, 0, 0.2]]).max() < 1e-15 and np.all(np.isfinite(jac))

@@ -2,9 +2,11 @@
 
 At a follow-the-leader configuration every relative angle alpha_i = theta_i - theta_1 is 0 or pi
 (for planar precurvatures), so alpha stays constant, beta = 0 and every segment has the constant
-Darboux vector u of eq. (5) (notes item 5): a circular arc (a helix if u_z != 0). The innermost
-tube is extended indefinitely along its last arc, so the curve is defined for every s >= 0 and
-the arclength projection (14) is the identity s' = s.
+Darboux vector u of eq. (5) (notes items 3-5): u_xy = sum K11_i R_z(alpha_i) u_hat_i,xy / sum K11_i,
+u_z = u_hat_1,z. Each segment is then the arc R(s) = R(b) exp((s - b) [u]x) (a helix if u_z != 0),
+the same formula for any alpha, so the curve is a CasADi expression of symbolic controls as well.
+The innermost tube is extended indefinitely along its last arc, so the curve is defined for every
+s >= 0 and the arclength projection (14) is the identity s' = s.
 """
 
 from __future__ import annotations
@@ -15,83 +17,121 @@ import numpy as np
 from . import equations as eq
 from .robot import Robot
 
+# Below (kappa s)^2 = TAYLOR_LIMIT the arc coefficients use their Taylor series (through z^4, error
+# ~ z^5 / 11! < 1e-17); above it the closed forms lose at most 6 eps / z ~ 1e-13 to cancellation.
+TAYLOR_LIMIT = 1e-2
+# The series of sin(x)/x, (1 - cos x)/x^2 and (x - sin x)/x^3 in z = x^2.
+_SERIES = tuple(tuple((-1) ** j / float(np.prod(np.arange(1, 2 * j + k + 1))) for j in range(5))
+                for k in (1, 2, 3))
+
+
+def _polynomial(coefficients, z):
+    return sum(c * z**j for j, c in enumerate(coefficients))
+
+
+def arc_coefficients(z):
+    """(sin x / x, (1 - cos x) / x^2, (x - sin x) / x^3) with x^2 = z >= 0, smooth at z = 0.
+
+    The closed form is evaluated at max(z, TAYLOR_LIMIT) so that neither branch of the ``if_else``
+    (nor its derivative) divides by zero.
+    """
+    taylor = z < TAYLOR_LIMIT
+    x = ca.sqrt(ca.if_else(taylor, TAYLOR_LIMIT, z))
+    closed = (ca.sin(x) / x, 2 * ca.sin(x / 2) ** 2 / x**2, (x - ca.sin(x)) / x**3)
+    return tuple(ca.if_else(taylor, _polynomial(series, z), exact)
+                 for series, exact in zip(_SERIES, closed))
+
 
 def _hat(u):
-    return np.array([[0, -u[2], u[1]], [u[2], 0, -u[0]], [-u[1], u[0], 0]])
+    return ca.vertcat(ca.horzcat(0, -u[2], u[1]), ca.horzcat(u[2], 0, -u[0]),
+                      ca.horzcat(-u[1], u[0], 0))
 
 
-def _rotation(u, s):
-    """exp(s [u]x) by Rodrigues' formula."""
-    kappa = np.linalg.norm(u)
-    if kappa * abs(s) < 1e-12:
-        return np.eye(3) + s * _hat(u)
-    K = _hat(u / kappa)
-    return np.eye(3) + np.sin(kappa * s) * K + (1 - np.cos(kappa * s)) * K @ K
+def arc(u, s):
+    """Rotation exp(s [u]x) (Rodrigues) and body-frame displacement int_0^s exp(sigma [u]x) e3
+    dsigma of an arc of constant Darboux vector u; any sign of s, smooth in u at u = 0."""
+    K = _hat(u)
+    K2 = ca.mtimes(K, K)
+    a, b, c = arc_coefficients(ca.sumsqr(u) * s**2)
+    rotation = ca.DM.eye(3) + s * a * K + s**2 * b * K2
+    e3 = ca.DM([0, 0, 1])
+    displacement = s * e3 + s**2 * b * ca.mtimes(K, e3) + s**3 * c * ca.mtimes(K2, e3)
+    return rotation, displacement
 
 
-def _arc_displacement(u, s):
-    """Body-frame displacement int_0^s exp(sigma [u]x) e3 dsigma (casadi or numeric s)."""
-    e3 = np.array([0.0, 0.0, 1.0])
-    ue3, uue3 = np.cross(u, e3), np.cross(u, np.cross(u, e3))
-    kappa = float(np.linalg.norm(u))
-    if kappa < 1e-9:
-        c1, c2 = s**2 / 2, s**3 / 6
-    else:
-        c1 = (1 - ca.cos(kappa * s)) / kappa**2
-        c2 = (s - ca.sin(kappa * s) / kappa) / kappa**2
-    return ca.vertcat(*[s * e3[i] + c1 * ue3[i] + c2 * uue3[i] for i in range(3)])
+def segment_rates(robot: Robot, y, k: int):
+    """(u, torsion rates (alpha', beta') of (6)) in segment S_k of configuration y with beta = 0.
+
+    The rates are those of eq. (6) / notes item 4 at q = identity, so u_j = 2 (B_j q) . q' of (3).
+    y is FTL if all torsion rates vanish (then alpha is constant and u is the constant curvature).
+    """
+    n = robot.n_tubes
+    x = ca.vertcat(0, 0, 0, 0, 0, 0, 1, eq.base_conditions(y, n)[7:], ca.DM.zeros(n - 1))
+    dx = eq.rhs(x, robot.params(), n, k)
+    q = np.array([0, 0, 0, 1.0])
+    return ca.vertcat(*[2 * ca.dot(Bj @ q, dx[3:7]) for Bj in eq.B]), dx[7:]
+
+
+def check_follow_the_leader(robot: Robot, y, tol: float = 1e-9) -> np.ndarray:
+    """Numeric y as a float array; ValueError unless it is 2N finite numbers with L >= 0 and a
+    follow-the-leader configuration (alpha' = beta' = 0 with beta = 0 in every segment, eq. 6)."""
+    n = robot.n_tubes
+    y = np.asarray(y, dtype=float).ravel()
+    if y.size != 2 * n or not np.all(np.isfinite(y)) or np.any(y[:n] < 0):
+        raise ValueError(f"y_ftl must be 2N = {2 * n} finite numbers with L >= 0, got {y}")
+    scale = tol * max(1.0, np.abs(robot.params()).max())
+    for k in range(n, 0, -1):
+        rates = np.array(ca.DM(segment_rates(robot, y, k)[1])).ravel()
+        if np.abs(rates).max(initial=0.0) > scale:
+            raise ValueError(f"y_ftl = {y.tolist()} is not a follow-the-leader configuration "
+                             f"(torsion derivatives {rates.tolist()} in segment S_{k})")
+    return y
+
+
+def ftl_position_function(robot: Robot) -> ca.Function:
+    """Function('ftl_position', [s, y_ftl], [r]): the curve of (13)-(14) at a scalar s >= 0.
+
+    Segments from the base S_N, ..., S_1 with the arcs of :func:`arc`, starting at r(0) = 0 with
+    R(0) = R_z(theta_1) (q(0) of eq. 7, notes item 1); the last arc continues beyond l_1. The pieces
+    are joined by ``if_else`` on s, so r is differentiable in s and y_ftl (C1 across boundaries).
+    """
+    n = robot.n_tubes
+    s, y = ca.SX.sym("s"), ca.SX.sym("y_ftl", 2 * n)
+    c, t = ca.cos(y[n]), ca.sin(y[n])
+    R = ca.vertcat(ca.horzcat(c, -t, 0), ca.horzcat(t, c, 0), ca.horzcat(0, 0, 1))
+    start, origin, pieces, ends = 0, ca.DM.zeros(3), [], []
+    for k in range(n, 0, -1):
+        u = segment_rates(robot, y, k)[0]
+        pieces.append(origin + ca.mtimes(R, arc(u, s - start)[1]))
+        rotation, displacement = arc(u, y[k - 1])
+        origin, R, start = origin + ca.mtimes(R, displacement), ca.mtimes(R, rotation), start + y[k - 1]
+        ends.append(start)
+    r = pieces[-1]
+    for piece, end in zip(pieces[-2::-1], ends[-2::-1]):
+        r = ca.if_else(s < end, piece, r)
+    return ca.Function("ftl_position", [s, y], [r], ["s", "y_ftl"], ["r"])
 
 
 class FollowTheLeaderCurve:
     """r(y_FTL, s) for s >= 0: piecewise constant-curvature arcs, the last one extended.
 
-    ``position(s)`` accepts a float, a numpy array (returns (n, 3)) or a CasADi SX/MX scalar or
-    row vector (returns 3 x n, differentiable: the pieces are joined by ``if_else``).
-    ``casadi_function`` is the Function('ftl_position', [s], [r]) of a scalar s.
+    ``y_ftl`` is numeric (checked by :func:`check_follow_the_leader`, ValueError if not FTL) or a
+    CasADi SX/MX 2N-vector (not checked: whoever supplies its value must check it).
+    ``position(s)`` accepts a float, a numpy array (returns (n, 3), or (3,) for a scalar) or a
+    CasADi SX/MX scalar or row vector (returns 3 x n, differentiable in s and y_ftl); a symbolic
+    y_ftl gives a symbolic result for any s. ``casadi_function`` is :func:`ftl_position_function`.
     """
 
     def __init__(self, robot: Robot, y_ftl, tol: float = 1e-9):
-        n = robot.n_tubes
         self.robot = robot
-        self.y = y = np.asarray(y_ftl, dtype=float).ravel()
-        if y.size != 2 * n or not np.all(np.isfinite(y)) or np.any(y[:n] < 0):
-            raise ValueError(f"y_ftl must be 2N = {2 * n} finite numbers with L >= 0, got {y}")
-        self.segment_ends = np.concatenate([[0.0], np.cumsum(y[:n][::-1])])
-        self.curvatures = [self._segment_curvature(k, tol) for k in range(n, 0, -1)]
-        s = ca.SX.sym("s")
-        self.casadi_function = ca.Function("ftl_position", [s], [self._position_expr(s)])
-
-    def _segment_curvature(self, k: int, tol: float) -> np.ndarray:
-        """Constant Darboux vector of segment S_k, eq. (5); checks that the configuration is FTL
-        (alpha' = beta' = 0 with beta = 0, eq. 6 / notes item 4)."""
-        n = self.robot.n_tubes
-        p = self.robot.params()
-        x = ca.vertcat(0, 0, 0, 0, 0, 0, 1, eq.base_conditions(self.y, n)[7:], np.zeros(n - 1))
-        dx = np.array(eq.rhs(x, p, n, k)).ravel()
-        if np.abs(dx[7:]).max() > tol * max(1.0, np.abs(p).max()):
-            raise ValueError(f"y_ftl = {self.y.tolist()} is not a follow-the-leader configuration "
-                             f"(torsion derivatives {dx[7:].tolist()} in segment S_{k})")
-        # q = identity, so q' = 1/2 (u1 B1 + u2 B2 + u3 B3) q gives u_j = 2 (B_j q) . q'.
-        q = np.array([0, 0, 0, 1.0])
-        return np.array([2 * (Bj @ q) @ dx[3:7] for Bj in eq.B])
-
-    def _position_expr(self, s):
-        th1 = self.y[self.robot.n_tubes]
-        R = np.array([[np.cos(th1), -np.sin(th1), 0], [np.sin(th1), np.cos(th1), 0], [0, 0, 1]])
-        r0 = np.zeros(3)
-        pieces = []
-        for u, b0, b1 in zip(self.curvatures, self.segment_ends[:-1], self.segment_ends[1:]):
-            pieces.append(r0 + ca.mtimes(R, _arc_displacement(u, s - b0)))
-            r0 = r0 + R @ np.array(ca.DM(_arc_displacement(u, b1 - b0))).ravel()
-            R = R @ _rotation(u, b1 - b0)
-        expr = pieces[-1]
-        for piece, b1 in zip(pieces[-2::-1], self.segment_ends[-2:0:-1]):
-            expr = ca.if_else(s < b1, piece, expr)
-        return expr
+        self.symbolic = isinstance(y_ftl, (ca.SX, ca.MX))
+        self.y = y_ftl if self.symbolic else check_follow_the_leader(robot, y_ftl, tol)
+        self.casadi_function = ftl_position_function(robot)
 
     def position(self, s):
-        if isinstance(s, (ca.SX, ca.MX)):
-            return self.casadi_function.map(s.numel())(ca.vec(s).T)
+        if self.symbolic or isinstance(s, (ca.SX, ca.MX)):
+            s = ca.vec(s).T if isinstance(s, (ca.SX, ca.MX)) else ca.DM(np.ravel(s)).T
+            return self.casadi_function.map(s.numel())(s, self.y)
         s_arr = np.asarray(s, dtype=float)
-        r = np.array(self.casadi_function.map(s_arr.size)(s_arr.ravel()[None, :])).T
+        r = np.array(self.casadi_function.map(s_arr.size)(s_arr.ravel()[None, :], self.y)).T
         return r[0] if s_arr.ndim == 0 else r
