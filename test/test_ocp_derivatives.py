@@ -24,7 +24,7 @@ def random_point(ocp: TranscribedOcp, rng):
         {"weights": [400, 7, 50, 5], "path_orientation_weight": 0.3, "quaternion_weight": 0.2,
          "tangent_weight": 0.4, "unit": 0.1, "target_position": [-0.04, 0.0, 0.1],
          "target_quaternion": [0.1, 0.2, 0.3, 0.927], "target_tangent": [0.0, 0.6, 0.8],
-         "cone_axis": [0.0, 0.0, 1.0]},
+         "cone_axis": [0.0, 0.0, 1.0], "reference_controls": Y_FTL},
         rng.uniform(-0.05, 0.1, (m + 1, 3)), tangents / np.linalg.norm(tangents, axis=1, keepdims=True))
     return w, p
 
@@ -41,7 +41,7 @@ def central_differences(fun, w, h):
 @pytest.fixture(scope="module", params=[VolumeMeasure.FTL_DEVIATION, VolumeMeasure.SWEPT_AREA],
                 ids=["ftl_deviation", "swept_area"])
 def ocp(request):
-    return TranscribedOcp(MODEL, 2, request.param, Y_FTL)
+    return TranscribedOcp(MODEL, 2, request.param)
 
 
 def test_gradient_matches_finite_differences(ocp):

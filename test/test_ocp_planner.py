@@ -1,12 +1,15 @@
 """Planner: the section 6 examples' properties, verification, warm start, time limit, callback."""
 
+import casadi as ca
 import numpy as np
 import pytest
 
-from ctcr_planner.model import KinematicsError
+from ctcr_planner.model import FollowTheLeaderCurve, KinematicsError
 from ctcr_planner.ocp import Planner, PlanStatus
+from ctcr_planner.ocp import objectives as obj
 from ctcr_planner.ocp.examples import EXAMPLES_DIR, load_example
-from ctcr_planner.ocp.grid import resample_in_time
+from ctcr_planner.ocp.grid import resample_in_time, trapezoid_weights
+from ctcr_planner.ocp.nlp import DISTANCE_SMOOTHING
 
 M = 5   # intervals: enough for the properties below, small for the test runtime
 
@@ -15,9 +18,13 @@ def example(name, *overrides):
     return load_example(EXAMPLES_DIR / name, [f"intervals={M}", *overrides])
 
 
+def planner_robot():
+    return example("6_1_ftl_deviation.yaml").robot
+
+
 @pytest.fixture(scope="module")
 def planner():
-    return Planner(example("6_1_ftl_deviation.yaml").robot, intervals=M)
+    return Planner(planner_robot(), intervals=M)
 
 
 def solve_sweep(planner, name, key, values):
@@ -73,6 +80,43 @@ def test_warm_start_reuses_the_built_solver_and_needs_fewer_iterations(planner):
     assert warm.status.has_plan and cold.status.has_plan
     assert warm.iterations < cold.iterations
     assert warm.objective == pytest.approx(cold.objective, rel=1e-6)
+
+
+def independent_J2(result, reference, unit):
+    """(13) from the verified forward-kinematics backbones and the numeric FTL curve, trapezoid in
+    t and s (the NLP's smoothing of the distance included)."""
+    curve = FollowTheLeaderCurve(planner_robot(), reference)
+    inner = [float(obj.ftl_deviation_inner(ca.DM(b.s).T, ca.DM(b.r.T), ca.DM(curve.position(b.s).T),
+                                           unit, DISTANCE_SMOOTHING)) for b in result.backbones]
+    return float(trapezoid_weights(M) @ inner)
+
+
+def test_one_built_solver_serves_any_ftl_reference():
+    """y_FTL is an NLP parameter: new references re-use the built NLP and change J2 as (13) says."""
+    fresh = Planner(planner_robot(), intervals=M)
+    references = {"paper": None, "rotated": "[0.9, 4.041592653589793, 4.041592653589793, 0.4, 0.6, 0.5]",
+                  "longer": "[0.5, 3.641592653589793, 0.5, 0.9, 0.3, 0.4]"}
+    results = {}
+    for name, reference in references.items():
+        problem = example("6_1_ftl_deviation.yaml", *([f"reference_controls={reference}"] if reference
+                                                      else [])).problem
+        results[name] = fresh.solve(problem)
+        assert results[name].status.has_plan, results[name].message
+        assert results[name].J2 == pytest.approx(
+            independent_J2(results[name], problem.reference_controls, problem.length_unit), rel=1e-6)
+    assert fresh.build_count == 1
+    assert len({round(r.J2, 6) for r in results.values()}) == 3
+    again = fresh.solve(example("6_1_ftl_deviation.yaml").problem)
+    assert again.objective == pytest.approx(results["paper"].objective, rel=1e-12)
+    assert fresh.build_count == 1
+
+
+def test_a_reference_that_is_not_follow_the_leader_is_an_invalid_request(planner):
+    builds = planner.build_count
+    result = planner.solve(example("6_1_ftl_deviation.yaml",
+                                   "reference_controls=[0.5, 3.64, 3.84, 0.4, 0.6, 0.5]").problem)
+    assert result.status == PlanStatus.INVALID_REQUEST and "follow-the-leader" in result.message
+    assert planner.build_count == builds
 
 
 def test_time_limit_gives_time_limit_status(planner):

@@ -43,6 +43,7 @@ def test_valid_problem_passes_and_is_normalised():
     (dict(cone_half_angle=0.3, cone_axis=[0, 0.5, 0.5]), "unit"),
     (dict(length_unit=0.0), "length_unit"),
     (dict(weights=Weights(lambda2=1.0)), "reference_controls"),
+    (dict(weights=Weights(lambda2=1.0), reference_controls=Y0), "not a follow-the-leader"),
 ])
 def test_invalid_requests_are_rejected_with_a_clear_message(changes, words):
     with pytest.raises(InvalidProblem, match=words):

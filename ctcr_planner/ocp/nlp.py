@@ -25,8 +25,10 @@ therefore independent of m (only the sparse MX assembly grows with m), and evalu
 of SX code per block. bench/ocp.py compares this with CasADi's own MX AD (about 2x slower solves)
 and with expanding the whole NLP to SX (slightly faster solves, but a build growing with m).
 
-The FTL reference y_FTL of (13) is built into the NLP (``FollowTheLeaderCurve`` takes numeric
-controls), so it is part of the structure; everything else is a parameter (:class:`ParameterLayout`).
+Every request datum that is not a bound is a parameter (:class:`ParameterLayout`), the FTL
+reference y_FTL of (13) included: the closed-form curve (13)-(14) is an expression of symbolic
+controls (``FollowTheLeaderCurve``), so one built NLP per (m, J2 measure) serves any reference. The
+parameter value must be an FTL configuration; ``validate_problem`` checks it before a solve.
 """
 
 from __future__ import annotations
@@ -51,7 +53,10 @@ AREA_SMOOTHING = 1e-6
 
 
 class ParameterLayout:
-    """Named slices of the NLP parameter vector p: global entries, then per-node path data."""
+    """Named slices of the NLP parameter vector p: global entries, then per-node path data.
+
+    ``GLOBAL`` lists the entries of fixed size; ``global_sizes`` adds y_FTL (2N) for N tubes.
+    """
 
     GLOBAL = {
         "weights": 4,                  # lambda0..lambda3 of (17)
@@ -66,9 +71,10 @@ class ParameterLayout:
     }
     NODE = {"path_position": 3, "path_tangent": 3}   # r_path(t_k), n_path(t_k) (zero: no term)
 
-    def __init__(self, intervals: int):
+    def __init__(self, intervals: int, n_tubes: int):
         self.nodes = intervals + 1
-        self.n_global = sum(self.GLOBAL.values())
+        self.global_sizes = {**self.GLOBAL, "reference_controls": 2 * n_tubes}   # y_FTL of (13)
+        self.n_global = sum(self.global_sizes.values())
         self.n_node = sum(self.NODE.values())
         self.size = self.n_global + self.n_node * self.nodes
 
@@ -82,19 +88,21 @@ class ParameterLayout:
         return p[:self.n_global], ca.reshape(p[self.n_global:], self.n_node, self.nodes)
 
     def split_global(self, p_global) -> dict:
-        return {name: p_global[s] for name, s in self._slices(self.GLOBAL).items()}
+        return {name: p_global[s] for name, s in self._slices(self.global_sizes).items()}
 
     def split_node(self, p_node) -> dict:
         return {name: p_node[s] for name, s in self._slices(self.NODE).items()}
 
     def pack(self, global_values: dict, path_positions: np.ndarray, path_tangents: np.ndarray) -> np.ndarray:
-        """Numeric p from a dict of GLOBAL entries and the path at the nodes, each (m+1, 3)."""
+        """Numeric p from a dict of global entries (missing ones are 0) and the path at the nodes,
+        each (m+1, 3)."""
         p_global = np.zeros(self.n_global)
-        slices = self._slices(self.GLOBAL)
+        slices = self._slices(self.global_sizes)
         for name, value in global_values.items():
             value = np.ravel(np.asarray(value, float))
             if value.size != slices[name].stop - slices[name].start:
-                raise ValueError(f"parameter {name}: expected {self.GLOBAL[name]} values, got {value.size}")
+                raise ValueError(f"parameter {name}: expected {self.global_sizes[name]} values, "
+                                 f"got {value.size}")
             p_global[slices[name]] = value
         p_node = np.hstack([path_positions, path_tangents]).T
         return np.concatenate([p_global, np.ravel(p_node, order="F")])
@@ -145,7 +153,7 @@ class VariableLayout:
 
 
 class TranscribedOcp:
-    """The NLP of (17) for one robot model, m intervals, a J2 measure and an FTL reference.
+    """The NLP of (17) for one robot model, m intervals and a J2 measure (any FTL reference).
 
     Attributes: ``nlp`` (dict x, p, f, g), ``derivatives`` (dict of nlpsol options grad_f, jac_g,
     hess_lag), ``variables``, ``parameters``, ``rows`` (slices of g per node block and for the
@@ -153,16 +161,13 @@ class TranscribedOcp:
     positions and tangents (3 x (m+1)).
     """
 
-    def __init__(self, model: KinematicsModel, intervals: int, volume_measure: VolumeMeasure,
-                 reference_controls=None):
+    def __init__(self, model: KinematicsModel, intervals: int, volume_measure: VolumeMeasure):
         self.model = model
         self.intervals = m = intervals
         self.volume_measure = VolumeMeasure(volume_measure)
-        self.reference = (None if reference_controls is None
-                          else FollowTheLeaderCurve(model.robot, reference_controls))
         n = model.n_tubes
         self.variables = V_ = VariableLayout(2 * n, model.nx, model.n_nodes, m)
-        self.parameters = ParameterLayout(m)
+        self.parameters = ParameterLayout(m, n)
         self.max_tube_lengths = model.robot.length_bounds()[1][n:]
 
         node = self._node_function()
@@ -230,8 +235,9 @@ class TranscribedOcp:
                                G["target_tangent"], G["quaternion_weight"], G["tangent_weight"], unit)
         J1 = node_weight[0] * obj.path_tracking_integrand(
             tip_r, tip_d3, P["path_position"], P["path_tangent"], G["path_orientation_weight"], unit)
-        if self.reference is not None and self.volume_measure == VolumeMeasure.FTL_DEVIATION:
-            reference = self.reference.position(backbone["s"])
+        if self.volume_measure == VolumeMeasure.FTL_DEVIATION:
+            reference_curve = FollowTheLeaderCurve(model.robot, G["reference_controls"])
+            reference = reference_curve.position(backbone["s"])
             J2 = node_weight[0] * obj.ftl_deviation_inner(backbone["s"], backbone["r"], reference,
                                                           unit, DISTANCE_SMOOTHING)
         else:

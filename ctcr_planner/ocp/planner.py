@@ -15,8 +15,9 @@ raises for a bad request: it returns status INVALID_REQUEST with the reason. The
 a :class:`SolveProgress` after every IPOPT iteration; returning True (or PlanStatus.CANCELLED)
 stops the solve with CANCELLED, returning PlanStatus.PREEMPTED stops it with PREEMPTED.
 
-One NLP (and its two IPOPT instances, cold and warm start) is built per J2 measure and, for the FTL
-deviation (13), per reference y_FTL; all other request data are NLP parameters or bounds.
+One NLP (and its two IPOPT instances, cold and warm start) is built per J2 measure; all other
+request data, the FTL reference y_FTL of (13) included, are NLP parameters or bounds
+(:meth:`Planner.nlp_arguments`).
 
 Time limit: IPOPT's own ``max_wall_time`` is fixed when the solver is built, so the per-request
 limit is checked in IPOPT's intermediate callback (the same per-iteration granularity as
@@ -141,9 +142,9 @@ class _BuiltNlp:
     """One transcribed NLP with its cold- and warm-start IPOPT instances and its monitor."""
 
     def __init__(self, model: KinematicsModel, intervals: int, measure: VolumeMeasure,
-                 reference, options: PlannerOptions, key: tuple):
+                 options: PlannerOptions, key: tuple):
         self.key = key
-        self.ocp = TranscribedOcp(model, intervals, measure, reference)
+        self.ocp = TranscribedOcp(model, intervals, measure)
         self.monitor = _IterationMonitor(f"monitor_{id(self)}", self.ocp.variables.size,
                                          self.ocp.n_g, self.ocp.parameters.size)
         base = {**IPOPT_OPTIONS, "max_iter": options.max_iterations,
@@ -197,15 +198,21 @@ class Planner:
         return result
 
     def built_nlp(self, problem: PlanProblem) -> _BuiltNlp:
-        """The built NLP for the problem's structure (built on first use, then cached)."""
+        """The built NLP for the problem's structure, (m, J2 measure): built on first use, then
+        cached; targets, paths, weights, initial controls and y_FTL do not enter the key."""
         measure = VolumeMeasure(problem.volume_measure)
-        reference = (None if measure != VolumeMeasure.FTL_DEVIATION or problem.reference_controls is None
-                     else tuple(np.asarray(problem.reference_controls, float)))
-        key = (self.intervals, measure, reference)
+        key = (self.intervals, measure)
         if key not in self._built:
-            self._built[key] = _BuiltNlp(self.model, self.intervals, measure, reference, self.options, key)
+            self._built[key] = _BuiltNlp(self.model, self.intervals, measure, self.options, key)
             self.build_count += 1
         return self._built[key]
+
+    def nlp_arguments(self, problem: PlanProblem) -> dict:
+        """Numeric arguments p, lbx, ubx, lbg, ubg of ``built_nlp(problem)`` for a request, as a
+        solve passes them to IPOPT (for benchmarks and tests that call the NLP directly).
+        Raises InvalidProblem for a request that ``solve`` would reject."""
+        problem = validate_problem(problem, self.robot, self.intervals)
+        return self._arguments(self.built_nlp(problem), problem)
 
     # ---- steps of a solve --------------------------------------------------------------------------
 
@@ -238,12 +245,18 @@ class Planner:
         state = getattr(warm_start, "solver_state", None)
         if state is None:
             raise InvalidProblem("warm_start: the given result carries no solver state")
-        if state.key[:2] != built.key[:2]:
-            raise InvalidProblem(f"warm_start: result of another NLP (m, J2 measure) = {state.key[:2]}, "
-                                 f"this request needs {built.key[:2]}")
+        if state.key != built.key:
+            raise InvalidProblem(f"warm_start: result of another NLP (m, J2 measure) = {state.key}, "
+                                 f"this request needs {built.key}")
         return state
 
+    def _arguments(self, built: _BuiltNlp, problem: PlanProblem) -> dict:
+        lbx, ubx, lbg, ubg = self._bounds(built, problem)
+        return {"p": self._parameters(built, problem), "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
+
     def _parameters(self, built: _BuiltNlp, problem: PlanProblem) -> np.ndarray:
+        """p of the request; without y_FTL (then lambda2 = 0 for the FTL deviation) the reference
+        entries stay 0, the FTL configuration with all L = 0 and theta = 0."""
         m, w = self.intervals, problem.weights
         mode = OrientationMode(problem.orientation_mode)
         nodes = m + 1
@@ -265,6 +278,8 @@ class Planner:
             values["target_tangent"] = problem.target_tangent
         if problem.cone_half_angle > 0:
             values["cone_axis"] = problem.cone_axis
+        if problem.reference_controls is not None:
+            values["reference_controls"] = problem.reference_controls
         return built.ocp.parameters.pack(values, path, tangents)
 
     def _bounds(self, built: _BuiltNlp, problem: PlanProblem):
@@ -289,23 +304,22 @@ class Planner:
 
     def _run(self, built: _BuiltNlp, problem: PlanProblem, initial, state, callback, limit) -> PlanResult:
         ocp, m = built.ocp, self.intervals
-        p = self._parameters(built, problem)
-        lbx, ubx, lbg, ubg = self._bounds(built, problem)
+        arguments = self._arguments(built, problem)
         if state is None:
             solver = built.cold
             y0 = problem.initial_controls
-            args = {"x0": ocp.variables.pack(np.tile(y0[:, None], (1, m + 1)),
-                                             np.zeros((y0.size, m)), [initial.X] * (m + 1))}
+            start = {"x0": ocp.variables.pack(np.tile(y0[:, None], (1, m + 1)),
+                                              np.zeros((y0.size, m)), [initial.X] * (m + 1))}
         else:
             solver = built.warm
-            args = {"x0": state.w, "lam_x0": state.lam_x, "lam_g0": state.lam_g}
-        built.monitor.begin(callback, lbg, ubg, limit)
+            start = {"x0": state.w, "lam_x0": state.lam_x, "lam_g0": state.lam_g}
+        built.monitor.begin(callback, arguments["lbg"], arguments["ubg"], limit)
         tic = time.perf_counter()
-        solution = solver(p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **args)
+        solution = solver(**arguments, **start)
         solve_time = time.perf_counter() - tic
         stats = solver.stats()
         w = np.asarray(solution["x"]).ravel()
-        result = self._result(built, problem, p, w, stats, solve_time)
+        result = self._result(built, problem, arguments["p"], w, stats, solve_time)
         result.solver_state = SolverState(built.key, w, np.asarray(solution["lam_x"]).ravel(),
                                           np.asarray(solution["lam_g"]).ravel())
         states = ocp.variables.unpack(w)[2]

@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ctcr_planner.model.ftl import check_follow_the_leader
+
 UNIT_VECTOR_TOLERANCE = 1e-6
 
 
@@ -64,7 +66,8 @@ class PlanProblem:
     path_positions: r_path(t) of J1 (12), shape (P, 3), P >= 1 points evenly spaced in pseudo-time
         over [0, 1] (P = 1: a fixed point); interpolated linearly to the time nodes. None: no J1.
     path_tangents: n_path(t) of J1, unit vectors, shape (P', 3), likewise; None: no tangent term.
-    volume_measure / reference_controls: J2 (13)-(15); y_FTL of (13) (needed for FTL_DEVIATION).
+    volume_measure / reference_controls: J2 (13)-(15); y_FTL of (13) (needed for FTL_DEVIATION with
+        lambda2 > 0; then it must be a follow-the-leader configuration, relative angles 0 or pi).
     cone_axis / cone_half_angle: path constraint (16), the tip tangent stays within the half angle
         [rad] of the unit axis at every time node; cone_half_angle = 0: no constraint.
     length_unit: length [m] in which the objective is evaluated (weights and reported J refer to it).
@@ -176,6 +179,8 @@ def validate_problem(problem: PlanProblem, robot, intervals: int) -> PlanProblem
     if problem.reference_controls is not None:
         checked["reference_controls"] = check_controls("reference_controls", robot,
                                                        problem.reference_controls)
+        if measure == VolumeMeasure.FTL_DEVIATION:
+            _check_reference(robot, checked["reference_controls"])
     elif measure == VolumeMeasure.FTL_DEVIATION and weights.lambda2 > 0:
         raise InvalidProblem("lambda2 > 0 with the FTL deviation (13) needs reference_controls y_FTL")
     if checked["cone_half_angle"] > 0:
@@ -183,6 +188,15 @@ def validate_problem(problem: PlanProblem, robot, intervals: int) -> PlanProblem
             raise InvalidProblem(f"cone_half_angle must be < pi, got {checked['cone_half_angle']}")
         checked["cone_axis"] = _required_unit("cone_axis", problem.cone_axis, 3)
     return PlanProblem(**checked)
+
+
+def _check_reference(robot, reference: np.ndarray) -> None:
+    """y_FTL, an NLP parameter of (13), must be a follow-the-leader configuration: the closed-form
+    curve of ``FollowTheLeaderCurve`` holds only there (relative angles 0 or pi, notes item 5)."""
+    try:
+        check_follow_the_leader(robot, reference)
+    except ValueError as exc:
+        raise InvalidProblem(f"reference_controls: {exc}") from exc
 
 
 def _required_unit(name: str, value, size: int) -> np.ndarray:
