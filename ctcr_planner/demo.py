@@ -44,7 +44,10 @@ import yaml
 PACKAGE = "ctcr_planner"
 DEFAULT_EXAMPLE = "6_1_ftl_deviation"
 NODE_EXECUTABLES = ("recorder_node", "sim_node", "planner_node")   # start order
-RECORDER_NAME = "recorder"        # forced with a node-name remap, to recognise its subscriptions
+# Node names, forced with a remap: the recorder's subscriptions are recognised by name, and any
+# other node on the domain (or a second node of one of these names) is a foreign one.
+NODE_NAMES = {"recorder_node": "recorder", "sim_node": "sim_node", "planner_node": "planner_node"}
+RECORDER_NAME = NODE_NAMES["recorder_node"]
 DEMO_NODE_NAME = "ctcr_demo"
 FRAME_ID = "ctcr_base"            # the planner's and simulator's base frame (their default)
 # Topics the recorder must have subscribed before the request goes out (the rest of the
@@ -57,6 +60,8 @@ CONTRACT_TOPICS = ("target_pose", "target_path", "plan_request", "plan_progress"
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 PR_SET_PDEATHSIG = 1
 
+DOMAIN_PROBE_TIME = 0.7   # [s] of discovery before a domain counts as free (localhost: < 0.1 s)
+DEFAULT_DURATION = 5.0
 SHORT_INTERVALS = 4
 SHORT_DURATION = 1.0
 
@@ -92,14 +97,17 @@ def add_demo_parser(subparsers) -> None:
     p.add_argument("--out", type=Path, metavar="DIR",
                    help="run folder (default: runs/<UTC time>-<example>/); must not exist")
     p.add_argument("--domain-id", type=int, metavar="ID",
-                   help="ROS domain id, 0..101 (default: random in 1..101)")
+                   help="ROS domain id, 0..101; it must have no other nodes (default: a random "
+                        "free one in 1..101)")
     p.add_argument("--intervals", type=int, metavar="M", help="number m of pseudo-time intervals")
-    p.add_argument("--duration", type=float, default=5.0, metavar="S",
-                   help="trajectory_duration: execution time of the plan [s] (default 5)")
+    p.add_argument("--duration", type=float, metavar="S",
+                   help=f"trajectory_duration: execution time of the plan [s] (default "
+                        f"{DEFAULT_DURATION:g}, {SHORT_DURATION:g} with --short)")
     p.add_argument("--time-limit", type=float, default=0.0, metavar="S",
                    help="planning time limit [s] (default: the planner's)")
     p.add_argument("--short", action="store_true",
-                   help=f"quick mode for tests: m = {SHORT_INTERVALS}, duration {SHORT_DURATION:g} s")
+                   help=f"quick mode for tests: m = {SHORT_INTERVALS} and duration "
+                        f"{SHORT_DURATION:g} s unless given")
     p.add_argument("--startup-timeout", type=float, default=120.0, metavar="S",
                    help="wait at most this long for the nodes to come up (default 120)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
@@ -167,13 +175,16 @@ def progress_bar(fraction: float, width: int = 30) -> str:
 
 # ---- child processes ------------------------------------------------------------------------------
 
+try:   # looked up here, not in the forked child (no dlopen between fork and exec)
+    _PRCTL = ctypes.CDLL(None, use_errno=True).prctl
+except (OSError, AttributeError):
+    _PRCTL = None
+
+
 def _set_parent_death_signal() -> None:
     """In the child, before exec: SIGTERM when the demo dies (even by SIGKILL)."""
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
-    except (OSError, AttributeError):
-        pass
+    if _PRCTL is not None:
+        _PRCTL(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
 
 
 def process_group_members(pgid: int) -> list[int]:
@@ -506,14 +517,14 @@ class Demo:
             detail = str(exc) if isinstance(exc, InvalidProblem) else f"{type(exc).__name__}: {exc}"
             raise DemoError(f"cannot load example {example_path}: {detail}") from exc
         self.check_signal()
-        duration = SHORT_DURATION if args.short else args.duration
+        duration = args.duration if args.duration is not None else (
+            SHORT_DURATION if args.short else DEFAULT_DURATION)
         if not duration > 0:
             raise DemoError(f"--duration must be > 0, got {duration}")
         robot_file = (example_path.parent / example.data["robot"]).resolve()
         self.robot_file = robot_file
-        domain = args.domain_id if args.domain_id is not None else random.randint(1, 101)
-        if not 0 <= domain <= 101:
-            raise DemoError(f"--domain-id must be in 0..101, got {domain}")
+        if args.domain_id is not None and not 0 <= args.domain_id <= 101:
+            raise DemoError(f"--domain-id must be in 0..101, got {args.domain_id}")
 
         self.run_dir = self._make_run_dir(example.name)
         self.bag_dir = self.run_dir / "bag"
@@ -523,11 +534,11 @@ class Demo:
             f"example {example.name} ({example_path}): target "
             f"({', '.join(f'{c:.4g}' for c in target)}) m, m = {example.intervals}, "
             f"trajectory {duration:g} s, robot {robot_file.name}")
+        domain = self._choose_domain(args.domain_id)
         self.console.say(f"run folder {self.run_dir}, ROS domain {domain} (localhost only)")
 
         env = self._child_env(domain)
-        os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
-        os.environ.pop("ROS_LOCALHOST_ONLY", None)
+        os.environ["ROS_DOMAIN_ID"] = str(domain)
         initial = [float(v) for v in example.problem.initial_controls]
         parameters = {
             "recorder_node": {"bag": str(self.bag_dir), "discovery_period": 0.25},
@@ -540,7 +551,6 @@ class Demo:
         for exe in NODE_EXECUTABLES:
             self.check_signal()
             self._start_node(exe, parameters[exe], env)
-        self._init_ros(domain)
 
         self.console.say("waiting for the nodes (planner, simulator, recorder subscriptions)")
         self._wait_until_ready(args.startup_timeout)
@@ -605,7 +615,7 @@ class Demo:
             launcher = ros2_run_executable(PACKAGE, exe)
         except (LookupError, Exception) as exc:   # PackageNotFoundError, LookupError
             raise DemoError(f"ros2 run {PACKAGE} {exe}: {exc} (set up with scripts/env.sh)") from exc
-        node_name = RECORDER_NAME if exe == "recorder_node" else None
+        node_name = NODE_NAMES[exe]
         params_file = self.run_dir / f"{exe}.params.yaml"
         params_file.write_text(yaml.safe_dump({"/**": {"ros__parameters": parameters}},
                                               sort_keys=False))
@@ -617,21 +627,65 @@ class Demo:
         child.start(env)
         self.console.say(f"  {exe}: pid {child.pid}, log {child.log_path.relative_to(self.run_dir)}")
 
-    def _init_ros(self, domain: int) -> None:
+    def _choose_domain(self, requested: int | None) -> int:
+        """A ROS domain without other nodes on this machine (localhost discovery): ``requested``
+        (an error if it is busy) or a random one in 1..101. Leaves our node open on it."""
+        tried = []
+        for attempt in range(1 if requested is not None else 8):
+            domain = requested if requested is not None else random.choice(
+                [d for d in range(1, 102) if d not in tried])
+            tried.append(domain)
+            self._open_ros(domain)
+            others = self._foreign_nodes(DOMAIN_PROBE_TIME)
+            if not others:
+                self._create_endpoints()
+                self.domain = domain
+                return domain
+            self._close_ros()
+            if requested is not None:
+                raise DemoError(f"ROS domain {domain} is in use on this machine by {others}: "
+                                "choose another --domain-id (or leave it out)")
+            self.console.say(f"ROS domain {domain} is in use by {others[:3]}: trying another")
+        raise DemoError(f"no free ROS domain found (tried {tried})")
+
+    def _open_ros(self, domain: int) -> None:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
 
-        from ctcr_planner.msg import ExecutionStatus, PlanProgress, PlanRequest, PlanResult
-        from ctcr_planner.nodes.topics import QOS
-        from trajectory_msgs.msg import JointTrajectory
-
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"   # read by rclpy.init
+        os.environ.pop("ROS_LOCALHOST_ONLY", None)
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain,
                    signal_handler_options=SignalHandlerOptions.NO, args=[])
         self.node = rclpy.create_node(DEMO_NODE_NAME, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
+
+    def _close_ros(self) -> None:
+        if self.node is not None:
+            self.executor.shutdown(timeout_sec=1.0)
+            self.node.destroy_node()
+            self.node = None
+        if self.context is not None:
+            self.context.try_shutdown()
+            self.context.destroy()
+            self.context = None
+
+    def _foreign_nodes(self, seconds: float) -> list[str]:
+        """Names of other nodes seen on the domain within ``seconds`` of discovery."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.check_signal()
+            self.executor.spin_once(timeout_sec=0.05)
+        return sorted(f"{ns.rstrip('/')}/{name}" for name, ns in
+                      self.node.get_node_names_and_namespaces() if name != DEMO_NODE_NAME)
+
+    def _create_endpoints(self) -> None:
+        from ctcr_planner.msg import ExecutionStatus, PlanProgress, PlanRequest, PlanResult
+        from ctcr_planner.nodes.topics import QOS
+        from trajectory_msgs.msg import JointTrajectory
+
         obs = self.observed
         self.request_publisher = self.node.create_publisher(PlanRequest, "plan_request",
                                                             QOS["plan_request"])
@@ -679,8 +733,20 @@ class Demo:
                                 + "; ".join(missing) + f" (logs in {self.run_dir / 'logs'})")
             self.spin(0.1)
 
+    def _check_domain_is_ours(self) -> None:
+        """DemoError if a node that is not ours shows up on the domain (discovery can take longer
+        than the initial probe of :meth:`_choose_domain`)."""
+        names = [name for name, _ in self.node.get_node_names_and_namespaces()]
+        ours = {DEMO_NODE_NAME, *NODE_NAMES.values()}
+        foreign = sorted({n for n in names if n not in ours or names.count(n) > 1})
+        if foreign:
+            raise DemoError(f"ROS domain {self.domain} is in use on this machine by {foreign} "
+                            "(other nodes, or a second set of ours): choose another --domain-id "
+                            "(or leave it out)")
+
     def _not_ready(self) -> list[str]:
         """What is still missing before the request may be sent."""
+        self._check_domain_is_ours()
         missing = []
         others = {RECORDER_NAME, DEMO_NODE_NAME}
         if not self._subscribers("plan_request") - others:
@@ -835,14 +901,7 @@ class Demo:
                 self.console.say("stopping recorder_node (finishing the bag)")
             stop_children(recorder, 20.0, self.console, hurry=lambda: self.hurry,
                           hurry_timeout=3.0)   # the bag is finished in well under a second
-        if self.node is not None:
-            self.executor.shutdown(timeout_sec=1.0)
-            self.node.destroy_node()
-            self.node = None
-        if self.context is not None:
-            self.context.try_shutdown()
-            self.context.destroy()
-            self.context = None
+        self._close_ros()
         for child in self.children:
             if child.alive_members():
                 self.console.say(f"warning: {child.name} (pgid {child.pid}) is still alive")

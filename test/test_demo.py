@@ -175,20 +175,21 @@ def demo_env():
     return env
 
 
-def demo_args(tmp_path: Path, ros_domain: int, *extra: str) -> list[str]:
-    return ["--short", "--out", str(tmp_path / "run"), "--domain-id", str(ros_domain), *extra]
+def demo_args(tmp_path: Path, *extra: str) -> list[str]:
+    """--short into tmp_path/run, on a random free domain (the demo checks that it is free, so
+    parallel test sessions on this machine do not disturb each other)."""
+    return ["--short", "--out", str(tmp_path / "run"), *extra]
 
 
 # ---- a full short run --------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
-def short_run(tmp_path_factory, ros_domain):
+def short_run(tmp_path_factory):
     """One complete ``demo --short`` run (shared by the checks below)."""
     tmp_path = tmp_path_factory.mktemp("demo")
-    domain = ros_domain
     env = dict(os.environ)
     started = time.monotonic()
-    demo = DemoProcess(demo_args(tmp_path, domain), env)
+    demo = DemoProcess(demo_args(tmp_path), env)
     status = demo.finish()
     return demo, status, tmp_path / "run", time.monotonic() - started
 
@@ -262,6 +263,7 @@ def test_summary_json_and_bag_agree(short_run):
 
 STAGES = {
     # stage: the output line after which the signal is sent
+    "domain probe": r"^\[demo\] example ",
     "startup": r"recorder_node: pid \d+",
     "waiting for nodes": r"waiting for the nodes",
     "solve": r"^solving  iteration",
@@ -269,18 +271,19 @@ STAGES = {
 }
 
 
-@pytest.mark.parametrize("stage,signum,repeat", [("startup", signal.SIGINT, 1),
+@pytest.mark.parametrize("stage,signum,repeat", [("domain probe", signal.SIGINT, 1),
+                                                 ("startup", signal.SIGINT, 1),
                                                  ("waiting for nodes", signal.SIGINT, 1),
                                                  ("solve", signal.SIGINT, 1),
                                                  ("execution", signal.SIGINT, 1),
                                                  ("execution", signal.SIGTERM, 1),
                                                  ("execution", signal.SIGINT, 3)],
-                         ids=["startup", "waiting", "solve", "execution", "sigterm", "ctrl-c-x3"])
-def test_a_signal_at_any_stage_leaves_no_process_and_a_readable_bag(tmp_path, ros_domain, demo_env,
-                                                                     stage, signum, repeat):
+                         ids=["probe", "startup", "waiting", "solve", "execution", "sigterm", "ctrl-c-x3"])
+def test_a_signal_at_any_stage_leaves_no_process_and_a_readable_bag(tmp_path, demo_env, stage,
+                                                                     signum, repeat):
     """Interrupted (repeat > 1: Ctrl-C pressed again while it stops), the demo still stops every
     node itself, the recorder last and cleanly, and exits 128 + signal."""
-    demo = DemoProcess(demo_args(tmp_path, ros_domain, "--no-plots"), demo_env)
+    demo = DemoProcess(demo_args(tmp_path, "--no-plots"), demo_env)
     try:
         demo.wait_for_line(STAGES[stage])
         for _ in range(repeat):
@@ -306,7 +309,8 @@ def test_a_signal_at_any_stage_leaves_no_process_and_a_readable_bag(tmp_path, ro
 
 def test_an_unreachable_target_fails_with_a_clear_message(tmp_path, ros_domain, demo_env):
     """Also: the simulator starts in the example's y(0) (here overridden; [theta, L] in 0.1 m)."""
-    demo = DemoProcess(demo_args(tmp_path, ros_domain, "--no-plots", "--target", "1", "1", "1",
+    demo = DemoProcess(demo_args(tmp_path, "--no-plots", "--domain-id", str(ros_domain),
+                                 "--target", "1", "1", "1",
                                  "--set", "initial_controls=[0.6, 3.5, 3.9, 0.45, 0.55, 0.5]"),
                        demo_env)
     status = demo.finish()
@@ -335,6 +339,32 @@ def test_the_readme_command_sets_up_and_runs_the_demo_verb():
     assert completed.returncode == 0, completed.stderr
     assert "usage: python -m ctcr_planner demo" in completed.stdout
     assert "--short" in completed.stdout and "--example FILE" in completed.stdout
+
+
+def test_a_busy_domain_is_refused(tmp_path, demo_env):
+    """--domain-id of a domain with nodes on it (another demo's) is refused: at once if discovery
+    shows them within the initial probe, else before the request goes out (it then stops the
+    nodes it started); the other demo carries on."""
+    first = DemoProcess(["--short", "--duration", "30", "--no-plots", "--out", str(tmp_path / "a")],
+                        demo_env)
+    try:
+        line = first.wait_for_line(r"ROS domain \d+ \(localhost only\)")
+        domain = re.search(r"ROS domain (\d+)", line).group(1)
+        first.wait_for_line(r"^executing \[")
+        second = DemoProcess(["--short", "--domain-id", domain, "--out", str(tmp_path / "b")],
+                             demo_env)
+        assert second.finish() == 1, second.output
+        assert f"error: ROS domain {domain} is in use on this machine by [" in second.output
+        assert "sending plan_request" not in second.output
+        assert_nodes_stopped(second)
+        assert_nothing_left(second)
+        assert first.process.poll() is None, first.output
+        os.kill(first.process.pid, signal.SIGINT)
+        assert first.finish(timeout=60) == 130, first.output
+    finally:
+        if first.process.poll() is None:
+            first.kill()
+    assert_nothing_left(first)
 
 
 def test_bad_options_fail_before_starting_anything(tmp_path, demo_env):
