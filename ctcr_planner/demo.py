@@ -2,8 +2,9 @@
 
 It starts ``sim_node``, ``planner_node`` and ``recorder_node`` as separate processes through their
 ``ros2 run`` launchers (the ament-index lookup of :mod:`ctcr_planner.ros2_run`), each in its own
-session, on a private ROS domain with localhost discovery; sends the example's PlanRequest (paper
-6.1 by default) once the recorder has subscribed to every topic; shows the solver progress
+session, on a private ROS domain with localhost discovery (one without other nodes on this machine:
+probed before the start and checked again before the request); sends the example's PlanRequest
+(paper 6.1 by default) once the recorder has subscribed to every topic; shows the solver progress
 (``plan_progress``) and the execution progress (``execution_status``); prints a summary of the
 received PlanResult; stops the nodes (the recorder last, with SIGINT, so the bag is finished) and
 writes the plots of the bag. Everything lands in one run folder::
@@ -18,7 +19,8 @@ writes the plots of the bag. Everything lands in one run folder::
 
 No process is left behind, also on SIGINT/SIGTERM/SIGHUP at any stage: signals only set a flag
 that every wait loop checks; the ``finally`` block stops the children by process group (SIGINT,
-then SIGKILL after a timeout), and the children get SIGTERM should this process die (PDEATHSIG).
+planner and simulator first, the recorder last; SIGKILL after a timeout, which a second Ctrl-C
+shortens), and the children get SIGTERM should this process die (PDEATHSIG).
 Exit status: 0 on success, 1 on failure (a plan status other than SUCCEEDED included), 130/143 when
 interrupted.
 """
