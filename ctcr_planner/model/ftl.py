@@ -26,7 +26,11 @@ _SERIES = tuple(tuple((-1) ** j / float(np.prod(np.arange(1, 2 * j + k + 1))) fo
 
 
 def _polynomial(coefficients, z):
-    return sum(c * z**j for j, c in enumerate(coefficients))
+    """sum_j coefficients[j] z^j by Horner's rule."""
+    value = coefficients[-1]
+    for c in coefficients[-2::-1]:
+        value = c + z * value
+    return value
 
 
 def arc_coefficients(z):
@@ -47,16 +51,29 @@ def _hat(u):
                       ca.horzcat(-u[1], u[0], 0))
 
 
+def _arc_basis(u):
+    """[u]x and the 3 x 3 matrix (e3, [u]x e3, [u]x^2 e3) in which an arc's displacement lives."""
+    K = _hat(u)
+    Ke3 = K[:, 2]
+    return K, ca.horzcat(ca.DM([0, 0, 1]), Ke3, ca.mtimes(K, Ke3))
+
+
+def _displacement(basis, kappa2, s):
+    """int_0^s exp(sigma [u]x) e3 dsigma = s e3 + s^2 (1 - cos x)/x^2 [u]x e3
+    + s^3 (x - sin x)/x^3 [u]x^2 e3, x^2 = |u|^2 s^2 = kappa2 s^2, in the basis of :func:`_arc_basis`
+    (or its rotated image)."""
+    _, b, c = arc_coefficients(kappa2 * s**2)
+    return ca.mtimes(basis, ca.vertcat(s, s**2 * b, s**3 * c))
+
+
 def arc(u, s):
     """Rotation exp(s [u]x) (Rodrigues) and body-frame displacement int_0^s exp(sigma [u]x) e3
     dsigma of an arc of constant Darboux vector u; any sign of s, smooth in u at u = 0."""
-    K = _hat(u)
-    K2 = ca.mtimes(K, K)
-    a, b, c = arc_coefficients(ca.sumsqr(u) * s**2)
-    rotation = ca.DM.eye(3) + s * a * K + s**2 * b * K2
-    e3 = ca.DM([0, 0, 1])
-    displacement = s * e3 + s**2 * b * ca.mtimes(K, e3) + s**3 * c * ca.mtimes(K2, e3)
-    return rotation, displacement
+    K, basis = _arc_basis(u)
+    kappa2 = ca.sumsqr(u)
+    a, b, _ = arc_coefficients(kappa2 * s**2)
+    rotation = ca.DM.eye(3) + s * a * K + s**2 * b * ca.mtimes(K, K)
+    return rotation, _displacement(basis, kappa2, s)
 
 
 def segment_rates(robot: Robot, y, k: int):
@@ -92,23 +109,26 @@ def ftl_position_function(robot: Robot) -> ca.Function:
     """Function('ftl_position', [s, y_ftl], [r]): the curve of (13)-(14) at a scalar s >= 0.
 
     Segments from the base S_N, ..., S_1 with the arcs of :func:`arc`, starting at r(0) = 0 with
-    R(0) = R_z(theta_1) (q(0) of eq. 7, notes item 1); the last arc continues beyond l_1. The pieces
-    are joined by ``if_else`` on s, so r is differentiable in s and y_ftl (C1 across boundaries).
+    R(0) = R_z(theta_1) (q(0) of eq. 7, notes item 1); the last arc continues beyond l_1. The data
+    of the segment containing s (the last one starting at or before s: start, origin, |u|^2 and the
+    rotated displacement basis) are selected by steps [s >= start] (the starts do not decrease),
+    then one arc is evaluated: r is differentiable in s and y_ftl, and C1 across the boundaries.
     """
     n = robot.n_tubes
     s, y = ca.SX.sym("s"), ca.SX.sym("y_ftl", 2 * n)
     c, t = ca.cos(y[n]), ca.sin(y[n])
     R = ca.vertcat(ca.horzcat(c, -t, 0), ca.horzcat(t, c, 0), ca.horzcat(0, 0, 1))
-    start, origin, pieces, ends = 0, ca.DM.zeros(3), [], []
+    start, origin, segments = 0, ca.DM.zeros(3), []
     for k in range(n, 0, -1):
         u = segment_rates(robot, y, k)[0]
-        pieces.append(origin + ca.mtimes(R, arc(u, s - start)[1]))
+        segments.append(ca.vertcat(start, origin, ca.sumsqr(u), ca.vec(ca.mtimes(R, _arc_basis(u)[1]))))
         rotation, displacement = arc(u, y[k - 1])
         origin, R, start = origin + ca.mtimes(R, displacement), ca.mtimes(R, rotation), start + y[k - 1]
-        ends.append(start)
-    r = pieces[-1]
-    for piece, end in zip(pieces[-2::-1], ends[-2::-1]):
-        r = ca.if_else(s < end, piece, r)
+    segment = segments[0]
+    for earlier, later in zip(segments, segments[1:]):
+        segment = segment + (s >= later[0]) * (later - earlier)
+    start, origin, kappa2, basis = segment[0], segment[1:4], segment[4], ca.reshape(segment[5:], 3, 3)
+    r = origin + _displacement(basis, kappa2, s - start)
     return ca.Function("ftl_position", [s, y], [r], ["s", "y_ftl"], ["r"])
 
 
