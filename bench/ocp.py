@@ -6,7 +6,8 @@
    forward-kinematics solve (``model.solve``) at every time node for every objective evaluation,
    gradients by forward finite differences, scipy SLSQP. Both evaluate the same objective
    Function, so the objective values are comparable; the ratio of solve times is printed.
-2. The same for the swept area (15), lambda2 = 5 (planner only).
+2. The same for the swept area (15), lambda2 = 5 (planner only); and requests that differ only in
+   the FTL reference y_FTL of (13), an NLP parameter: one build serves them all.
 3. Derivative strategies for the same NLP: CasADi's MX AD, expanded SX, and the assembled block
    derivatives of ``TranscribedOcp`` (build and solve time).
 4. Overhead of the per-iteration callback.
@@ -65,7 +66,7 @@ class NestedFiniteDifferenceBaseline:
     def __init__(self, planner: Planner, problem, step: float = 1e-7):
         self.planner, self.problem, self.step = planner, problem, step
         self.built = planner.built_nlp(problem)
-        self.p = planner._parameters(self.built, problem)
+        self.p = planner.nlp_arguments(problem)["p"]
         self.m, self.n = planner.intervals, planner.robot.n_tubes
         self.scale = np.concatenate([np.full(self.n, problem.length_unit), np.ones(self.n)])
         self.evaluations = 0
@@ -142,14 +143,30 @@ def swept_area():
           f"({cold.iterations} it), warm {warm_time:.3f} s ({warm.iterations} it), J = {cold.objective:.6f}")
 
 
+def new_references():
+    """Requests differing only in y_FTL (6.1, lambda2 = 50): request time, builds."""
+    example = load_example(DEVIATION, ["lambda2=50"])
+    planner = Planner(example.robot, example.intervals)
+    _, build = timed(planner.built_nlp, example.problem)
+    times = []
+    for theta1 in (0.3, 0.5, 0.7, 0.9):   # FTL: relative angles pi (paper-notes 9: theta, then L)
+        reference = f"[{theta1}, {theta1 + np.pi}, {theta1 + np.pi}, 0.4, 0.6, 0.5]"
+        problem = load_example(DEVIATION, ["lambda2=50", f"reference_controls={reference}"]).problem
+        result, seconds = timed(planner.solve, problem)
+        assert result.status.has_plan, result.message
+        times.append(seconds)
+    print(f"4 requests with new y_FTL (6.1, lambda2 = 50): {planner.build_count} NLP build ({build:.2f} s "
+          f"before the first), request time incl. verification median {np.median(times):.3f} s, "
+          f"max {max(times):.3f} s")
+
+
 def derivative_strategies():
     """The same NLP and IPOPT settings with three ways of computing its derivatives."""
     example = load_example(DEVIATION, ["lambda2=50"])
     planner = Planner(example.robot, example.intervals)
     built, transcription = timed(planner.built_nlp, example.problem)
     ocp = built.ocp
-    p = planner._parameters(built, example.problem)
-    lbx, ubx, lbg, ubg = planner._bounds(built, example.problem)
+    arguments = planner.nlp_arguments(example.problem)
     y0, m = example.problem.initial_controls, example.intervals
     x0 = ocp.variables.pack(np.tile(y0[:, None], (1, m + 1)), np.zeros((y0.size, m)),
                             [planner.model.solve(y0).X] * (m + 1))
@@ -159,7 +176,7 @@ def derivative_strategies():
     for name, options in [("CasADi MX AD", {}), ("CasADi expanded SX", {"expand": True}),
                           ("assembled block derivatives", ocp.derivatives)]:
         solver, build = timed(ca.nlpsol, "bench", "ipopt", ocp.nlp, {**base, **options})
-        _, solve = timed(solver, x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        _, solve = timed(solver, x0=x0, **arguments)
         print(f"  {name:30s} {build:6.2f} {solve:7.3f} {solver.stats()['iter_count']:4d}")
 
 
@@ -193,6 +210,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     section_6_1(args.quick)
     swept_area()
+    new_references()
     if not args.quick:
         derivative_strategies()
     callback_overhead()
