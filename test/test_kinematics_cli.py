@@ -37,6 +37,18 @@ def test_fk_prints_tip_pose_and_backbone(tmp_path):
         assert np.allclose(o["backbone"]["r"][-1], o["tip_position"], atol=1e-15)
 
 
+def test_fk_output_closed_early_by_the_reader_is_quiet(tmp_path):
+    """``fk ... | head -1``: no BrokenPipe traceback, the exit status of a SIGPIPE stop (141)."""
+    path = tmp_path / "configs.json"
+    path.write_text(json.dumps([{"L": [0.04, 0.06, 0.05], "theta": [0.5, 3.64, 3.84]}] * 200))
+    proc = subprocess.Popen([sys.executable, "-m", "ctcr_planner", "fk", str(path)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout.read(20).startswith(b'[{"tip_position"')   # ~1 MB follow: more than a pipe holds
+    proc.stdout.close()
+    stderr = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141 and stderr == ""
+
+
 def test_fk_with_other_robot(tmp_path):
     proc = run_fk(tmp_path, [{"L": [0.05, 0.04], "theta": [0.1, 0.2]}],
                   "--robot", str(ROOT / "config" / "robots" / "two_tubes.yaml"))

@@ -2,12 +2,16 @@
 
 CONFIGS.json is a JSON list of {"L": [...] (m), "theta": [...] (rad)}. Prints a JSON list with,
 per configuration, tip_position, tip_quaternion (q1..q4, q4 scalar), tip_tangent (d3) and
-backbone {s, r} at the discretisation samples. Errors: message on stderr, exit status 1.
+backbone {s, r} at the discretisation samples. Errors: message on stderr, exit status 1. A reader
+that closes the pipe early (``| head -1``) ends the output quietly with exit status 141
+(128 + SIGPIPE, as for a program stopped by SIGPIPE).
 """
 
 from __future__ import annotations
 
 import json
+import os
+import signal
 import sys
 from pathlib import Path
 
@@ -61,6 +65,17 @@ def run_fk(args) -> int:
     except (OSError, ValueError, KinematicsError) as exc:
         print(f"ctcr_planner fk: error: {exc}", file=sys.stderr)
         return 1
-    json.dump(out, sys.stdout)
-    sys.stdout.write("\n")
+    return _print_json(out)
+
+
+def _print_json(value) -> int:
+    """Write ``value`` as one JSON line to stdout; exit status 0, or 141 if the reader went away."""
+    try:
+        json.dump(value, sys.stdout)
+        sys.stdout.write("\n")
+        sys.stdout.flush()
+    except BrokenPipeError:
+        # Python flushes stdout again at exit and would report the broken pipe there: discard it.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + signal.SIGPIPE
     return 0
