@@ -119,3 +119,102 @@ def exchange(context, children) -> tuple[PlanResult | None, list[ExecutionStatus
     finally:
         executor.shutdown(timeout_sec=2.0)
         node.destroy_node()
+
+
+# ---- clean shutdown ----------------------------------------------------------------------------
+
+SHUTDOWN_TIMEOUT = 30.0   # s: SIGINT/SIGTERM to exit (a running solve stops at its next iteration)
+SIM_SHUTDOWN_ROUNDS = 3
+
+
+def start_quiet(executable: str, env: dict, tmp_path: Path, *ros_args: str) -> subprocess.Popen:
+    """The installed launcher with stdout and stderr in separate files of ``tmp_path``."""
+    return subprocess.Popen([str(ros2_run_executable(PACKAGE, executable)), "--ros-args", *ros_args],
+                            env=env, stdout=(tmp_path / "stdout").open("w"),
+                            stderr=(tmp_path / "stderr").open("w"), start_new_session=True)
+
+
+def signal_and_wait(process: subprocess.Popen, signum: int, tmp_path: Path) -> tuple[int, str]:
+    """Send ``signum`` to the process; its exit status and its stderr."""
+    process.send_signal(signum)
+    try:
+        code = process.wait(timeout=SHUTDOWN_TIMEOUT)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)
+        process.wait()
+        pytest.fail(f"no exit within {SHUTDOWN_TIMEOUT} s of {signal.Signals(signum).name}: "
+                    f"{(tmp_path / 'stderr').read_text()}")
+    return code, (tmp_path / "stderr").read_text()
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_sim_node_stops_cleanly_on_a_signal(signum, process_env, tmp_path):
+    """Timers at high rates (the integration and forward kinematics keep the executor busy), then
+    the signal: exit status 0, no traceback and no error from a publish after shutdown."""
+    for attempt in range(SIM_SHUTDOWN_ROUNDS):   # the race was lost about every other time
+        process = start_quiet("sim_node", process_env, tmp_path, "-p", "rate_hz:=2000.0",
+                              "-p", "visualization_rate_hz:=200.0")
+        try:
+            deadline = time.monotonic() + 60.0
+            while ("simulating" not in (tmp_path / "stderr").read_text()
+                   and time.monotonic() < deadline):
+                assert process.poll() is None, (tmp_path / "stderr").read_text()
+                time.sleep(0.05)
+            time.sleep(0.5 + 0.3 * attempt)   # timers running
+            code, stderr = signal_and_wait(process, signum, tmp_path)
+        finally:
+            stop(process)
+        assert code == 0, (attempt, stderr)
+        assert "Traceback" not in stderr and "ERROR" not in stderr, (attempt, stderr)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_planner_node_stops_cleanly_mid_solve(signum, process_env, ros_domain, tmp_path,
+                                             monkeypatch):
+    """A slow request (big m, strong volume weight); the signal once its iterations are being
+    published: exit status 0, no traceback, no error logged for the interrupted solve."""
+    process = start_quiet("planner_node", process_env, tmp_path, "-p", "time_limit:=120.0")
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    context = rclpy.Context()
+    rclpy.init(context=context, args=[], domain_id=ros_domain)
+    try:
+        assert iterations_running(context, process), (tmp_path / "stderr").read_text()
+        code, stderr = signal_and_wait(process, signum, tmp_path)
+    finally:
+        context.try_shutdown()
+        context.destroy()
+        stop(process)
+    assert code == 0, stderr
+    assert "Traceback" not in stderr and "ERROR" not in stderr, stderr
+
+
+def iterations_running(context, process: subprocess.Popen) -> bool:
+    """Send a slow plan request (m = 60, lambda2 = 200) and return once a few of its
+    PlanProgress iterations have arrived (False if none within CYCLE_TIMEOUT)."""
+    from ctcr_planner.msg import PlanProgress
+
+    node = rclpy.create_node("shutdown_test_user", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    progress = []
+    node.create_subscription(PlanProgress, "plan_progress", progress.append, QOS["plan_progress"])
+    publisher = node.create_publisher(PlanRequest, "plan_request", QOS["plan_request"])
+    request = PlanRequest(request_id="slow", intervals=60, lambda0=400.0, lambda2=200.0,
+                          lambda3=5.0, length_unit=0.1, initial_controls=PAPER_INITIAL_CONTROLS)
+    request.header.frame_id = "ctcr_base"
+    request.target_position.x, request.target_position.z = -0.04, 0.10
+    deadline = time.monotonic() + CYCLE_TIMEOUT
+
+    def spin_until(condition) -> bool:
+        while not condition() and time.monotonic() < deadline and process.poll() is None:
+            executor.spin_once(timeout_sec=0.05)
+        return condition()
+
+    try:
+        if spin_until(lambda: publisher.get_subscription_count() > 0 and
+                      node.count_publishers("/plan_progress") > 0):
+            publisher.publish(request)
+        return spin_until(lambda: len(progress) >= 3)
+    finally:
+        executor.shutdown(timeout_sec=2.0)
+        node.destroy_node()

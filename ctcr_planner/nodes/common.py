@@ -16,9 +16,11 @@ import rclpy
 from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
+
+from ctcr_planner.bag.spin import spin_until_stopped
 
 PACKAGE = "ctcr_planner"
 DEFAULT_ROBOT_FILE = "robots/table1.yaml"
@@ -108,23 +110,28 @@ def resolve_robot_file(value: str) -> Path:
 def run_node(node_factory: Callable[[], Node], usage: str, args=None) -> int:
     """``main`` of a node: ``--help`` (before any ROS start-up), else init, spin, clean shutdown.
 
-    Returns the exit status: 0, or 1 when the node cannot start (bad parameter or robot file).
+    rclpy's signal handlers are off: SIGINT/SIGTERM only end the spin loop
+    (:func:`ctcr_planner.bag.spin.spin_until_stopped`), then the node is destroyed (its timers,
+    the planner's worker thread) while the context is still valid, and the context is shut down
+    last, so nothing publishes into a shut-down context. Returns the exit status: 0 (also after
+    SIGINT/SIGTERM), or 1 when the node cannot start (bad parameter or robot file).
     """
     if wants_help(sys.argv if args is None else args):
         print(usage)
         return 0
-    rclpy.init(args=args)
-    node = None
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = node_factory()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+    except KeyboardInterrupt:
+        rclpy.try_shutdown()
+        return 0
     except (ParameterException, OSError, ValueError) as exc:
         print(f"error: cannot start: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
         return 1
+    try:
+        spin_until_stopped(node)
     finally:
-        if node is not None:
-            node.destroy_node()
+        node.destroy_node()
         rclpy.try_shutdown()
     return 0

@@ -324,9 +324,9 @@ class PlannerNode(Node):
 
     def _solve(self, job: PlanJob) -> PlanResult:
         def on_iteration(progress):
-            self._progress_pub.publish(progress_message(job.request_id, progress))
-            if self._closing:
+            if not self._may_publish():
                 return PlanStatus.CANCELLED
+            self._progress_pub.publish(progress_message(job.request_id, progress))
             return PlanStatus.PREEMPTED if job.preempted_by else None
 
         try:
@@ -344,7 +344,7 @@ class PlannerNode(Node):
 
     def _answer(self, job: PlanJob, result: PlanResult) -> None:
         """Publish the one PlanResult of ``job`` (after its trajectory and markers, if a plan)."""
-        if job.answered or self._closing:
+        if job.answered or not self._may_publish():
             return
         job.answered = True
         header = Header(stamp=self.get_clock().now().to_msg(), frame_id=self._parameter("frame_id"))
@@ -363,6 +363,10 @@ class PlannerNode(Node):
             job.future.set_result(message)
             if self.executor is not None:
                 self.executor.wake()
+
+    def _may_publish(self) -> bool:
+        """False once the node is closing or its context is shut down (nothing is published then)."""
+        return not self._closing and self.context.ok()
 
     def destroy_node(self):
         """Stop the worker (a running solve is cancelled at its next iteration), then destroy."""
