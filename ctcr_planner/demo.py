@@ -332,72 +332,6 @@ def example_overrides(path: Path, args) -> list[str]:
     return overrides
 
 
-def _quaternion_with_z_axis(n):
-    """The unit quaternion (x, y, z, w) of the shortest rotation taking e3 to the unit vector n."""
-    from geometry_msgs.msg import Quaternion
-    x, y, z = (float(c) for c in n)
-    if 1.0 + z < 1e-12:   # n = -e3: half a turn about e1
-        return Quaternion(x=1.0, y=0.0, z=0.0, w=0.0)
-    k = math.sqrt(2.0 + 2.0 * z)
-    return Quaternion(x=-y / k, y=x / k, z=0.0, w=(1.0 + z) / k)
-
-
-def request_from_problem(problem, intervals: int, frame_id: str):
-    """The PlanRequest message of an SI :class:`~ctcr_planner.ocp.PlanProblem` with m = intervals.
-
-    The inverse of :func:`ctcr_planner.nodes.plan_messages.problem_from_request`: the tip path goes
-    out as m + 1 poses at the time nodes (the planner interpolates a path linearly to the nodes, so
-    the nodes' values carry it exactly), each pose's z axis the path tangent there. A PlanRequest
-    cannot say "path without tangents": such poses get the identity orientation (z axis e3).
-    """
-    import numpy as np
-    from geometry_msgs.msg import Point, PoseStamped, Vector3
-    from nav_msgs.msg import Path as PathMsg
-
-    from ctcr_planner.msg import PlanRequest
-    from ctcr_planner.ocp.grid import resample_directions, resample_in_time
-
-    def vector3(v):
-        return Vector3(x=float(v[0]), y=float(v[1]), z=float(v[2]))
-
-    w = problem.weights
-    request = PlanRequest(
-        request_id=problem.request_id,
-        target_position=Point(**dict(zip("xyz", (float(c) for c in problem.target_position)))),
-        orientation_mode=int(problem.orientation_mode),
-        lambda0=float(w.lambda0), lambda1=float(w.lambda1), lambda2=float(w.lambda2),
-        lambda3=float(w.lambda3), lambda_orientation=float(w.orientation),
-        volume_measure=int(problem.volume_measure), intervals=int(intervals),
-        initial_controls=[float(v) for v in problem.initial_controls],
-        reference_controls=([] if problem.reference_controls is None
-                            else [float(v) for v in problem.reference_controls]),
-        cone_half_angle=float(problem.cone_half_angle), length_unit=float(problem.length_unit),
-        position_tolerance=float(problem.position_tolerance))
-    request.header.frame_id = frame_id
-    if problem.target_tangent is not None:
-        request.target_tangent = vector3(problem.target_tangent)
-    if problem.target_quaternion is not None:
-        q = [float(c) for c in problem.target_quaternion]
-        request.target_orientation.x, request.target_orientation.y = q[0], q[1]
-        request.target_orientation.z, request.target_orientation.w = q[2], q[3]
-    if problem.cone_axis is not None and problem.cone_half_angle > 0:
-        request.cone_axis = vector3(problem.cone_axis)
-    if problem.path_positions is not None:
-        request.path = PathMsg()
-        request.path.header.frame_id = frame_id
-        positions = resample_in_time(np.asarray(problem.path_positions, float), intervals)
-        tangents = (None if problem.path_tangents is None
-                    else resample_directions(np.asarray(problem.path_tangents, float), intervals))
-        for k, position in enumerate(positions):
-            pose = PoseStamped()
-            pose.header.frame_id = frame_id
-            pose.pose.position = Point(x=float(position[0]), y=float(position[1]), z=float(position[2]))
-            if tangents is not None:
-                pose.pose.orientation = _quaternion_with_z_axis(tangents[k])
-            request.path.poses.append(pose)
-    return request
-
-
 # ---- message helpers -------------------------------------------------------------------------------
 
 def message_to_dict(msg):
@@ -776,6 +710,7 @@ class Demo:
         self.request_id = f"demo-{example.name}-{stamp}"
         problem = example.problem
         problem.request_id = self.request_id
+        from ctcr_planner.nodes.plan_messages import request_from_problem
         request = request_from_problem(problem, example.intervals, FRAME_ID)
         request.header.stamp = self.node.get_clock().now().to_msg()
         if self.args.time_limit:

@@ -25,9 +25,11 @@ geometry_msgs/Vector3 target_tangent
 geometry_msgs/Quaternion target_orientation
 
 # Optional tip path r_path(t) for J1 (eq. 12): poses evenly spaced in pseudo-time over [0, 1]
-# (first pose at t = 0, last at t = 1); each pose's orientation z axis is the path tangent n_path(t).
-# Empty: no path tracking term.
+# (first pose at t = 0, last at t = 1). Empty: no path tracking term.
 nav_msgs/Path path
+# true: each path pose's orientation z axis is the path tangent n_path(t) of J1's tangent term
+# (eq. 12, weighted by lambda_orientation); false: position tracking only (orientations not read).
+bool path_has_tangents
 
 # Objective weights (eq. 17 and section 5): J = lambda0*M1 + lambda1*J1 + lambda2*J2 + lambda3*J3.
 float64 lambda0                # final tip position/orientation penalty M1, eqs. (10)/(11)
@@ -52,7 +54,8 @@ geometry_msgs/Vector3 cone_axis
 float64 cone_half_angle
 
 # Length [m] in which the objective is evaluated: the weights above and the objective values of the
-# PlanResult refer to it (the paper's section 6 uses 0.1 m). 0: 1 m (SI).
+# PlanResult refer to it (the paper's section 6 uses 0.1 m). 0: the planner's default (its
+# length_unit parameter).
 float64 length_unit
 # Tip position error [m] at t = 1 above which a converged plan is reported as STATUS_UNREACHABLE
 # (best reachable plan); 0: the planner's default.

@@ -381,8 +381,8 @@ def test_bad_options_fail_before_starting_anything(tmp_path, demo_env):
 def test_request_carries_the_example_problem(name):
     """The planner node reads back the example's problem from the demo's PlanRequest (the node's
     own conversion), node values of the path included."""
-    from ctcr_planner.demo import FRAME_ID, request_from_problem, resolve_example
-    from ctcr_planner.nodes.plan_messages import problem_from_request
+    from ctcr_planner.demo import FRAME_ID, resolve_example
+    from ctcr_planner.nodes.plan_messages import problem_from_request, request_from_problem
     from ctcr_planner.ocp.examples import load_example
     from ctcr_planner.ocp.grid import resample_directions, resample_in_time
 
@@ -390,7 +390,9 @@ def test_request_carries_the_example_problem(name):
     problem = example.problem
     request = request_from_problem(problem, example.intervals, FRAME_ID)
     assert request.header.frame_id == FRAME_ID and request.intervals == example.intervals
-    back = problem_from_request(request, problem.request_id, None, [9.0] * 6, 1.0)
+    back = problem_from_request(request, problem.request_id, initial_controls=None,
+                                reference_controls=[9.0] * 6, position_tolerance=1.0,
+                                length_unit=7.0)
     for field in ("initial_controls", "target_position", "target_tangent", "target_quaternion",
                   "cone_axis"):
         mine, theirs = getattr(problem, field), getattr(back, field)
@@ -410,6 +412,9 @@ def test_request_carries_the_example_problem(name):
     else:
         np.testing.assert_allclose(resample_in_time(back.path_positions, m),
                                    resample_in_time(problem.path_positions, m), atol=1e-12)
-    if problem.path_tangents is not None:
+    assert request.path_has_tangents == (problem.path_tangents is not None)
+    if problem.path_tangents is None:
+        assert back.path_tangents is None   # 6.3: position tracking only, no tangent term
+    else:
         np.testing.assert_allclose(resample_directions(back.path_tangents, m),
                                    resample_directions(problem.path_tangents, m), atol=1e-12)

@@ -24,11 +24,15 @@ from visualization_msgs.msg import Marker, MarkerArray
 from ctcr_planner.model import KinematicsModel, load_robot
 from ctcr_planner.model.joints import (clamp_joints, controls_to_joints, joint_names,
                                        joints_to_controls, order_by_name)
+from ctcr_planner.demo import resolve_example
 from ctcr_planner.msg import ExecutionStatus, PlanProgress, PlanRequest, PlanResult
+from ctcr_planner.nodes import plan_messages
 from ctcr_planner.nodes.common import resolve_robot_file
 from ctcr_planner.nodes.planner_node import PlannerNode
 from ctcr_planner.nodes.sim_node import PAPER_INITIAL_CONTROLS, SimNode
 from ctcr_planner.nodes.topics import COMPUTE_PLAN_SERVICE, QOS
+from ctcr_planner.ocp import Planner
+from ctcr_planner.ocp.examples import load_example
 from ctcr_planner.srv import ComputePlan
 
 FRAME = "ctcr_base"
@@ -230,6 +234,61 @@ def test_target_path_gives_a_path_tracking_plan(ros):
     nodes = start.tip_position + np.linspace(0, 1, INTERVALS + 1)[:, None] * (end - start.tip_position)
     assert np.linalg.norm(trace - nodes, axis=1).max() < 0.01   # without J1: 19 mm
     assert len(line) == len(path.poses)
+
+
+def test_path_orientations_are_read_only_with_an_orientation_weight(ros):
+    """target_path: the poses' z axes are path tangents iff lambda_orientation > 0; with 0 the
+    path is position only and its orientations (here not even unit quaternions) are not read."""
+    graph = Graph(ros, planner=[Parameter("lambda2", value=0.0)])
+    graph.wait_for_joint_state()
+    path = straight_path(KinematicsModel(graph.planner.robot).solve(PAPER_INITIAL_CONTROLS)
+                         .tip_position, [-0.001, 0.012, 0.078], poses=4)
+    for stamped in path.poses:
+        stamped.pose.orientation = Quaternion(x=0.0, y=0.0, z=0.0, w=0.0)
+    graph.publish("target_path", path)
+    result = graph.next_result()
+    assert result.status in (PlanResult.STATUS_SUCCEEDED, PlanResult.STATUS_UNREACHABLE), result.message
+    assert graph.planner.set_parameters([Parameter("lambda_orientation", value=0.1)])[0].successful
+    graph.publish("target_path", path)
+    result = graph.next_result()
+    assert result.status == PlanResult.STATUS_INVALID_REQUEST
+    assert "path pose 0 orientation" in result.message
+
+
+def test_zero_length_unit_is_the_planner_parameter(ros):
+    """PlanRequest.length_unit = 0 takes the planner's length_unit (0.1 m here), not 1 m."""
+    graph = Graph(ros, sim=False, planner=[Parameter("length_unit", value=0.1)])
+    results = {}
+    for request_id, unit in (("explicit", 0.1), ("default", 0.0)):
+        graph.publish("plan_request", plan_request_6_1(request_id, length_unit=unit))
+        results[request_id] = graph.next_result()
+        assert results[request_id].status == PlanResult.STATUS_SUCCEEDED, results[request_id].message
+    assert results["default"].objective == pytest.approx(results["explicit"].objective, rel=1e-9)
+
+
+EXAMPLES = ("6_1_ftl_deviation", "6_2_straight_line", "6_3_reorient")
+EXAMPLE_INTERVALS = 4
+
+
+def test_the_node_solves_an_example_like_planner_solve(ros):
+    """The main job's PlanRequest of paper examples 6.1-6.3, planned by the node, gives what
+    ``Planner.solve`` (the plan verb) gives for the example's problem (6.3: a path without
+    tangents, so no tangent term in J1)."""
+    examples = [load_example(resolve_example(name), [f"intervals={EXAMPLE_INTERVALS}"])
+                for name in EXAMPLES]
+    graph = Graph(ros, sim=False, planner=[Parameter("intervals", value=EXAMPLE_INTERVALS)])
+    direct = Planner(examples[0].robot, intervals=EXAMPLE_INTERVALS)
+    for example in examples:
+        graph.publish("plan_request", plan_messages.request_from_problem(
+            example.problem, EXAMPLE_INTERVALS, FRAME))
+        by_node = graph.next_result()
+        expected = direct.solve(example.problem)
+        assert by_node.request_id == example.name and by_node.status == int(expected.status), \
+            (example.name, by_node.message)
+        assert by_node.objective == pytest.approx(expected.objective, rel=1e-6), example.name
+        assert by_node.j1 == pytest.approx(expected.J1, rel=1e-6, abs=1e-9), example.name
+        np.testing.assert_allclose(final_controls(by_node), expected.controls[-1], atol=1e-6,
+                                   err_msg=example.name)
 
 
 def test_service_gives_the_same_answer_as_the_topic(ros_any_executor):

@@ -1,6 +1,7 @@
 """Conversions between the planner's ROS messages and ctcr_planner.ocp (no node state here).
 
-PlanRequest -> :class:`~ctcr_planner.ocp.PlanProblem`; ocp PlanResult -> PlanResult message and
+PlanRequest <-> :class:`~ctcr_planner.ocp.PlanProblem` (both directions: the planner node reads
+requests, the main job writes them); ocp PlanResult -> PlanResult message and
 JointTrajectory (joint convention of ctcr_planner.model.joints); SolveProgress -> PlanProgress.
 ROS quaternions (x, y, z, w) are the paper's (q1, q2, q3, q4), q4 scalar.
 """
@@ -9,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 from builtin_interfaces.msg import Duration
-from geometry_msgs.msg import Quaternion
+from geometry_msgs.msg import Point, PoseStamped, Quaternion, Vector3
 from nav_msgs.msg import Path
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -19,6 +20,7 @@ from ctcr_planner.msg import ControlPoint, PlanProgress, PlanRequest
 from ctcr_planner.msg import PlanResult as PlanResultMsg
 from ctcr_planner.ocp import (InvalidProblem, OrientationMode, PlanProblem, PlanResult, PlanStatus,
                               SolveProgress, VolumeMeasure, Weights)
+from ctcr_planner.ocp.grid import resample_directions, resample_in_time
 
 QUATERNION_NORM_TOLERANCE = 1e-3
 
@@ -42,12 +44,25 @@ def position_array(point) -> np.ndarray:
     return np.array([point.x, point.y, point.z], float)
 
 
-def path_arrays(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Positions (P, 3) and tangents (P, 3, the poses' z axes) of a nav_msgs/Path."""
-    positions = np.array([position_array(p.pose.position) for p in path.poses], float).reshape(-1, 3)
-    tangents = np.array([z_axis(f"path pose {i} orientation", p.pose.orientation)
-                         for i, p in enumerate(path.poses)], float).reshape(-1, 3)
-    return positions, tangents
+def path_positions(path: Path) -> np.ndarray:
+    """Positions (P, 3) of the poses of a nav_msgs/Path."""
+    return np.array([position_array(p.pose.position) for p in path.poses], float).reshape(-1, 3)
+
+
+def path_tangents(path: Path) -> np.ndarray:
+    """Tangents (P, 3) of a nav_msgs/Path: the z axes of its poses' orientations."""
+    return np.array([z_axis(f"path pose {i} orientation", p.pose.orientation)
+                     for i, p in enumerate(path.poses)], float).reshape(-1, 3)
+
+
+def quaternion_with_z_axis(n) -> Quaternion:
+    """The unit quaternion (x, y, z, w) of the shortest rotation taking e3 to the unit vector n
+    (the inverse of :func:`z_axis` up to a rotation about n)."""
+    x, y, z = (float(c) for c in n)
+    if 1.0 + z < 1e-12:   # n = -e3: half a turn about e1
+        return Quaternion(x=1.0, y=0.0, z=0.0, w=0.0)
+    k = np.sqrt(2.0 + 2.0 * z)
+    return Quaternion(x=-y / k, y=x / k, z=0.0, w=(1.0 + z) / k)
 
 
 def _enum(kind, value, name: str):
@@ -58,11 +73,14 @@ def _enum(kind, value, name: str):
                              f"{[int(v) for v in kind]})") from exc
 
 
-def problem_from_request(msg: PlanRequest, request_id: str, initial_controls, reference_controls,
-                         position_tolerance: float) -> PlanProblem:
-    """The PlanProblem of a PlanRequest (SI). ``initial_controls`` is used when the request has
-    none (the robot's joint state), ``reference_controls`` / ``position_tolerance`` when the
-    request leaves them empty / 0. Raises InvalidProblem for malformed message fields."""
+def problem_from_request(msg: PlanRequest, request_id: str, *, initial_controls,
+                         reference_controls, position_tolerance: float,
+                         length_unit: float) -> PlanProblem:
+    """The PlanProblem of a PlanRequest (SI). The keyword arguments are the planner's defaults:
+    ``initial_controls`` is used when the request has none (the robot's joint state),
+    ``reference_controls`` when it leaves them empty, ``position_tolerance`` and ``length_unit``
+    when they are 0. The path's orientations are read only if ``path_has_tangents``. Raises
+    InvalidProblem for malformed message fields."""
     mode = _enum(OrientationMode, msg.orientation_mode, "orientation_mode")
     problem = PlanProblem(
         initial_controls=np.array(msg.initial_controls if len(msg.initial_controls) else
@@ -74,7 +92,7 @@ def problem_from_request(msg: PlanRequest, request_id: str, initial_controls, re
         reference_controls=np.array(msg.reference_controls if len(msg.reference_controls) else
                                     reference_controls, float),
         cone_half_angle=msg.cone_half_angle,
-        length_unit=msg.length_unit or 1.0,
+        length_unit=msg.length_unit or length_unit,
         position_tolerance=msg.position_tolerance or position_tolerance,
         request_id=request_id)
     if mode == OrientationMode.TANGENT:
@@ -83,10 +101,69 @@ def problem_from_request(msg: PlanRequest, request_id: str, initial_controls, re
     if mode == OrientationMode.FULL:
         problem.target_quaternion = quaternion_array("target_orientation", msg.target_orientation)
     if msg.path.poses:
-        problem.path_positions, problem.path_tangents = path_arrays(msg.path)
+        problem.path_positions = path_positions(msg.path)
+        if msg.path_has_tangents:
+            problem.path_tangents = path_tangents(msg.path)
     if msg.cone_half_angle > 0:
         problem.cone_axis = np.array([msg.cone_axis.x, msg.cone_axis.y, msg.cone_axis.z], float)
     return problem
+
+
+def _vector3(v) -> Vector3:
+    return Vector3(x=float(v[0]), y=float(v[1]), z=float(v[2]))
+
+
+def _point(v) -> Point:
+    return Point(x=float(v[0]), y=float(v[1]), z=float(v[2]))
+
+
+def _path_message(problem: PlanProblem, intervals: int, frame_id: str) -> Path:
+    """The problem's tip path as m + 1 poses at the time nodes (the planner interpolates a path
+    linearly to the nodes, so the nodes' values carry it exactly); each pose's z axis is the path
+    tangent there, or the identity orientation for a path without tangents."""
+    path = Path()
+    path.header.frame_id = frame_id
+    positions = resample_in_time(np.asarray(problem.path_positions, float), intervals)
+    tangents = (None if problem.path_tangents is None
+                else resample_directions(np.asarray(problem.path_tangents, float), intervals))
+    for k, position in enumerate(positions):
+        pose = PoseStamped()
+        pose.header.frame_id = frame_id
+        pose.pose.position = _point(position)
+        if tangents is not None:
+            pose.pose.orientation = quaternion_with_z_axis(tangents[k])
+        path.poses.append(pose)
+    return path
+
+
+def request_from_problem(problem: PlanProblem, intervals: int, frame_id: str) -> PlanRequest:
+    """The PlanRequest message of an SI PlanProblem with m = ``intervals``, in ``frame_id``: the
+    inverse of :func:`problem_from_request` (path tangents, if any, as the poses' z axes with
+    ``path_has_tangents`` set; the path at the m + 1 time nodes, see :func:`_path_message`)."""
+    w = problem.weights
+    request = PlanRequest(
+        request_id=problem.request_id, target_position=_point(problem.target_position),
+        orientation_mode=int(problem.orientation_mode),
+        lambda0=float(w.lambda0), lambda1=float(w.lambda1), lambda2=float(w.lambda2),
+        lambda3=float(w.lambda3), lambda_orientation=float(w.orientation),
+        volume_measure=int(problem.volume_measure), intervals=int(intervals),
+        initial_controls=[float(v) for v in problem.initial_controls],
+        reference_controls=([] if problem.reference_controls is None
+                            else [float(v) for v in problem.reference_controls]),
+        cone_half_angle=float(problem.cone_half_angle), length_unit=float(problem.length_unit),
+        position_tolerance=float(problem.position_tolerance))
+    request.header.frame_id = frame_id
+    if problem.target_tangent is not None:
+        request.target_tangent = _vector3(problem.target_tangent)
+    if problem.target_quaternion is not None:
+        x, y, z, w_ = (float(c) for c in problem.target_quaternion)
+        request.target_orientation = Quaternion(x=x, y=y, z=z, w=w_)
+    if problem.cone_axis is not None and problem.cone_half_angle > 0:
+        request.cone_axis = _vector3(problem.cone_axis)
+    if problem.path_positions is not None:
+        request.path = _path_message(problem, intervals, frame_id)
+        request.path_has_tangents = problem.path_tangents is not None
+    return request
 
 
 def _control_points(result: PlanResult, n_tubes: int) -> list[ControlPoint]:

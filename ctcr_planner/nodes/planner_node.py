@@ -217,6 +217,7 @@ class PlannerNode(Node):
             raise InvalidProblem("target_path: the path is empty (at least one pose is needed)")
         request = self._request_from_parameters(msg.header, msg.poses[-1].pose)
         request.path = msg
+        request.path_has_tangents = request.lambda_orientation > 0
         request.lambda1 = self._parameter("lambda1")
         return request
 
@@ -268,9 +269,11 @@ class PlannerNode(Node):
         if len(request.initial_controls) == 0 and self._joint_controls is None:
             raise InvalidProblem("no initial condition: no joint_states received yet and the "
                                  "request gives no initial_controls")
-        problem = problem_from_request(request, request_id, self._joint_controls,
-                                       self._parameter("reference_controls"),
-                                       self._parameter("position_tolerance"))
+        problem = problem_from_request(
+            request, request_id, initial_controls=self._joint_controls,
+            reference_controls=self._parameter("reference_controls"),
+            position_tolerance=self._parameter("position_tolerance"),
+            length_unit=self._parameter("length_unit"))
         intervals = int(request.intervals) or self._parameter("intervals")
         if intervals > MAX_INTERVALS:
             raise InvalidProblem(f"intervals: at most {MAX_INTERVALS}, got {intervals}")
