@@ -481,7 +481,10 @@ class Demo:
             "sim_node": {"robot_file": str(robot_file), "frame_id": FRAME_ID,
                          "initial_controls": initial},
             "planner_node": {"robot_file": str(robot_file), "frame_id": FRAME_ID,
-                             "trajectory_duration": float(duration)},
+                             "trajectory_duration": float(duration),
+                             # the solver it builds at start-up is the one our request needs
+                             "intervals": int(example.intervals),
+                             "volume_measure": example.problem.volume_measure.name.lower()},
         }
         self.console.say("starting " + ", ".join(NODE_EXECUTABLES))
         for exe in NODE_EXECUTABLES:

@@ -291,6 +291,19 @@ def test_the_node_solves_an_example_like_planner_solve(ros):
                                    err_msg=example.name)
 
 
+def test_the_default_solver_is_built_at_start_up_and_reused(ros):
+    """The worker builds the solver of (intervals, volume_measure) before any request; the first
+    request of that configuration reuses it (no second build)."""
+    graph = Graph(ros, sim=False)
+    assert ros.spin_until(graph.planner.solver_ready.is_set, SOLVE_TIMEOUT), "solver never ready"
+    planner = graph.planner._planners[INTERVALS]
+    assert planner.build_count == 1
+    graph.publish("plan_request", plan_request_6_1("first"))
+    result = graph.next_result()
+    assert result.status == PlanResult.STATUS_SUCCEEDED, result.message
+    assert planner.build_count == 1 and list(graph.planner._planners) == [INTERVALS]
+
+
 def test_service_gives_the_same_answer_as_the_topic(ros_any_executor):
     ros = ros_any_executor
     graph = Graph(ros, sim=False)

@@ -2,18 +2,26 @@
 
 Requests come from ``target_pose`` (PoseStamped: tip target; with orientation_mode 'tangent' its
 z axis is the tip-tangent target, with 'full' its orientation), ``target_path`` (nav_msgs/Path:
-the tip path over pseudo-time, tangents = the poses' z axes, last pose = final target),
+the tip path over pseudo-time, last pose = final target; tangents below),
 ``plan_request`` (PlanRequest, full control) and the ``compute_plan`` service (ComputePlan, the
 same planner answered synchronously). Topic requests take weights, mode, m and limits from the
 parameters; lambda1 (path tracking) applies to target_path requests only. The initial condition
 of every plan is the latest ``joint_states`` (joint convention of ctcr_planner.model.joints)
 unless a PlanRequest gives initial_controls; without either the request is INVALID_REQUEST.
 
+For ``target_path`` the poses' z axes are the path tangents n_path(t) of J1's tangent term when
+lambda_orientation > 0 (its weight); with lambda_orientation = 0 the path is position only and its
+orientations are not read (the last pose's still gives the tangent/full target). A PlanRequest
+says it explicitly (``path_has_tangents``); its zero fields (intervals, length_unit,
+position_tolerance, time_limit) take the parameters.
+
 Every request gets exactly one ``plan_result``. Checks that need no solver (frame, finite and
 well-formed fields, joint state, reach) answer INVALID_REQUEST at once and leave a running solve
 alone. Valid requests are solved one at a time in a worker thread (the executor never blocks);
-a new valid request preempts the running or queued one, which is answered PREEMPTED. Progress is
-published on ``plan_progress`` from the solver's iteration callback. Plans (SUCCEEDED and
+a new valid request preempts the running or queued one, which is answered PREEMPTED. At start-up
+the worker first builds the solver of the default configuration (parameters intervals and
+volume_measure; logged when ready), so the first plan is fast; earlier requests wait for it.
+Progress is published on ``plan_progress`` from the solver's iteration callback. Plans (SUCCEEDED and
 UNREACHABLE, the best reachable plan) are published as ``planned_trajectory`` and
 ``planned_backbone`` markers before their result.
 """
@@ -139,6 +147,7 @@ class PlannerNode(Node):
         self._pending: PlanJob | None = None
         self._running: PlanJob | None = None
         self._closing = False
+        self.solver_ready = threading.Event()   # set once the worker built the default solver
 
         self._result_pub = self.create_publisher(PlanResultMsg, "plan_result", QOS["plan_result"])
         self._progress_pub = self.create_publisher(PlanProgress, "plan_progress", QOS["plan_progress"])
@@ -307,6 +316,7 @@ class PlannerNode(Node):
     # ---- solving (worker thread) -----------------------------------------------------------------
 
     def _work(self) -> None:
+        self._prebuild()
         while True:
             with self._lock:
                 while self._pending is None and not self._closing:
@@ -319,6 +329,23 @@ class PlannerNode(Node):
             with self._lock:
                 self._running = None
             self._answer(job, result)
+
+    def _prebuild(self) -> None:
+        """Build the solver of the default configuration (parameters intervals, volume_measure)
+        so that the first request does not pay for it; requests wait in the queue meanwhile."""
+        intervals = self._parameter("intervals")
+        measure = VOLUME_MEASURES[self._parameter("volume_measure")]
+        start = time.monotonic()
+        try:
+            self._planner(intervals).built_nlp(PlanProblem(
+                np.zeros(2 * self.n_tubes), np.zeros(3), volume_measure=measure))
+        except Exception as exc:  # noqa: BLE001 -- a request then builds (and reports) it
+            self.get_logger().error(f"building the default solver failed: {exc!r}")
+        else:
+            self.get_logger().info(f"solver ready (m = {intervals}, {measure.name.lower()}) in "
+                                   f"{time.monotonic() - start:.2f} s")
+        finally:
+            self.solver_ready.set()
 
     def _planner(self, intervals: int) -> Planner:
         if intervals not in self._planners:
