@@ -196,17 +196,17 @@ def check_plan_markers(markers: MarkerArray, nodes: int) -> None:
     assert by_ns["target"][0].pose.position.x == pytest.approx(TARGET_6_1[0])
 
 
-def quaternion_with_z_axis(n) -> Quaternion:
-    """The shortest rotation taking e3 to the unit vector n (n != -e3)."""
-    k = np.sqrt(2.0 + 2.0 * n[2])
-    return Quaternion(x=-n[1] / k, y=n[0] / k, z=0.0, w=(1.0 + n[2]) / k)
+def test_quaternion_with_z_axis_inverts_z_axis():
+    for n in ([0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [0.6, 0.0, 0.8], [-0.48, 0.6, -0.64]):
+        q = plan_messages.quaternion_with_z_axis(n)
+        np.testing.assert_allclose(plan_messages.z_axis("q", q), n, atol=1e-12)
 
 
 def straight_path(start, end, poses: int = 10, tangent=(0.0, 0.0, 1.0)) -> Path:
     """Poses evenly spaced from start to end, each with the z axis ``tangent``."""
     path = Path()
     path.header.frame_id = FRAME
-    orientation = quaternion_with_z_axis(np.asarray(tangent, float))
+    orientation = plan_messages.quaternion_with_z_axis(tangent)
     for s in np.linspace(0.0, 1.0, poses):
         stamped = pose((1 - s) * np.asarray(start) + s * np.asarray(end))
         stamped.pose.orientation = orientation

@@ -402,7 +402,10 @@ class PlannerNode(Node):
         """Stop the worker (a running solve is cancelled at its next iteration), then destroy."""
         with self._lock:
             self._closing = True
+            running = self._running
             self._lock.notify()
+        if running is not None:
+            self.get_logger().info(f"shutting down: cancelling the solve of {running.request_id}")
         self._worker.join(timeout=30.0)
         super().destroy_node()
 
