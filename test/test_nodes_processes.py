@@ -38,6 +38,18 @@ def test_ros2_run_finds_the_node_and_it_answers_help(executable, process_env):
         assert word in done.stdout, (word, done.stdout)
 
 
+@pytest.mark.parametrize("executable, parameter", [("recorder_node", "exclude"),
+                                                    ("replay_node", "wait_for_subscribers")])
+def test_bag_nodes_answer_help_without_starting(executable, parameter, process_env, tmp_path):
+    """--help prints the parameters and exits 0 before any ROS start-up (no bag is written)."""
+    path = ros2_run_executable(PACKAGE, executable)
+    done = subprocess.run([str(path), "--help"], env=process_env, capture_output=True, text=True,
+                          timeout=60, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert f"ros2 run {PACKAGE} {executable}" in done.stdout and parameter in done.stdout
+    assert list(tmp_path.iterdir()) == [], "--help started recording"
+
+
 def start(executable: str, env: dict, log: Path, *ros_args: str) -> subprocess.Popen:
     """The installed launcher with the package's config file, in its own process group."""
     params = Path(get_package_share_directory(PACKAGE)) / "config" / f"{executable.split('_')[0]}.yaml"

@@ -66,26 +66,21 @@ def run_plot(args) -> int:
 
 
 def run_replay_verb(args) -> int:
-    """``replay``: the replay_node with the verb's options as parameters."""
-    import rclpy
-    from rclpy.parameter import Parameter
-    from rclpy.signals import SignalHandlerOptions
+    """``replay``: the replay_node, with the verb's options as its parameters."""
+    from ctcr_planner.nodes.replay_node import main as replay_node_main
 
-    from ctcr_planner.nodes.replay_node import run_replay
-
-    if not (Path(args.bag).exists()):
+    if not Path(args.bag).exists():
         return _fail("replay", BagError(f"no such bag: {args.bag}"))
-    overrides = [Parameter("bag", value=str(args.bag)), Parameter("rate", value=args.rate),
-                 Parameter("start_offset", value=args.start_offset),
-                 Parameter("loop", value=args.loop),
-                 Parameter("wait_for_subscribers", value=args.wait_for_subscribers)]
+    parameters = {"bag": str(args.bag), "rate": float(args.rate),
+                  "start_offset": float(args.start_offset), "loop": bool(args.loop),
+                  "wait_for_subscribers": float(args.wait_for_subscribers)}
     if args.topics:
-        overrides.append(Parameter("topics", value=list(args.topics)))
-    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        return run_replay(parameter_overrides=overrides)
-    finally:
-        rclpy.try_shutdown()
+        parameters["topics"] = "[" + ",".join(args.topics) + "]"
+    ros_args = []
+    for name, value in parameters.items():
+        text = str(value).lower() if isinstance(value, bool) else str(value)  # YAML booleans
+        ros_args += ["-p", f"{name}:={text}"]
+    return replay_node_main(["replay", "--ros-args", *ros_args])
 
 
 def run_bag_info(args) -> int:

@@ -17,6 +17,7 @@ from ament_index_python.packages import PackageNotFoundError, get_package_share_
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
@@ -24,6 +25,8 @@ from ctcr_planner.bag.spin import spin_until_stopped
 
 PACKAGE = "ctcr_planner"
 DEFAULT_ROBOT_FILE = "robots/table1.yaml"
+# What a node's constructor may raise for bad parameters or files: a one-line error, exit 1.
+STARTUP_ERRORS = (ParameterException, OSError, ValueError)
 
 
 @dataclass(frozen=True)
@@ -65,9 +68,16 @@ class ParamSpec:
 
 
 def declare_parameters(node: Node, specs: Sequence[ParamSpec]) -> None:
-    """Declare every parameter of the table on ``node``."""
+    """Declare every parameter of the table on ``node``. A default of ``()`` declares a string
+    array that is empty unless given (rclpy cannot infer a type from an empty list)."""
     for spec in specs:
-        node.declare_parameter(spec.name, spec.default, spec.descriptor())
+        default = Parameter.Type.STRING_ARRAY if spec.default == () else spec.default
+        node.declare_parameter(spec.name, default, spec.descriptor())
+
+
+def string_list_parameter(node: Node, name: str) -> list[str]:
+    """The value of a string-array parameter declared with default ``()``."""
+    return list(node.get_parameter_or(name, Parameter(name, value=[])).value)
 
 
 def check_choice(specs: Sequence[ParamSpec], name: str, value) -> str | None:
@@ -107,14 +117,19 @@ def resolve_robot_file(value: str) -> Path:
         return path
 
 
-def run_node(node_factory: Callable[[], Node], usage: str, args=None) -> int:
+def run_node(node_factory: Callable[[], Node], usage: str, args=None,
+             startup_errors: tuple[type[BaseException], ...] = STARTUP_ERRORS,
+             done: Callable[[Node], bool] = lambda node: False,
+             exit_status: Callable[[Node], int] = lambda node: 0) -> int:
     """``main`` of a node: ``--help`` (before any ROS start-up), else init, spin, clean shutdown.
 
     rclpy's signal handlers are off: SIGINT/SIGTERM only end the spin loop
     (:func:`ctcr_planner.bag.spin.spin_until_stopped`), then the node is destroyed (its timers,
     the planner's worker thread) while the context is still valid, and the context is shut down
-    last, so nothing publishes into a shut-down context. Returns the exit status: 0 (also after
-    SIGINT/SIGTERM), or 1 when the node cannot start (bad parameter or robot file).
+    last, so nothing publishes into a shut-down context. The loop also ends when ``done(node)``
+    holds. Returns the exit status: ``exit_status(node)`` (0 by default, also after
+    SIGINT/SIGTERM), or 1 when the node cannot start (one of ``startup_errors``: bad parameter,
+    robot file or bag), with a one-line error.
     """
     if wants_help(sys.argv if args is None else args):
         print(usage)
@@ -125,13 +140,13 @@ def run_node(node_factory: Callable[[], Node], usage: str, args=None) -> int:
     except KeyboardInterrupt:
         rclpy.try_shutdown()
         return 0
-    except (ParameterException, OSError, ValueError) as exc:
+    except startup_errors as exc:
         print(f"error: cannot start: {exc}", file=sys.stderr)
         rclpy.try_shutdown()
         return 1
     try:
-        spin_until_stopped(node)
+        spin_until_stopped(node, done=lambda: done(node))
+        return exit_status(node)
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-    return 0

@@ -1,9 +1,7 @@
-"""``ros2 run ctcr_planner recorder_node``: record all (or selected) topics into an MCAP bag.
+"""recorder_node: records all (or selected) topics into a rosbag2-compatible MCAP bag.
 
-Parameters: ``bag`` (output directory, default ``runs/<timestamp>``), ``include`` / ``exclude``
-(regex lists), ``compression`` (``none`` | ``zstd``), ``chunk_size`` [bytes],
-``discovery_period`` and ``flush_period`` [s], ``queue_depth``. SIGINT, SIGTERM or shutdown
-finish the bag.
+The bag is ``<bag>/<bag>_0.mcap`` plus ``metadata.yaml`` (ctcr_planner.bag.recorder). Topics are
+discovered at start and every ``discovery_period``; SIGINT, SIGTERM or shutdown finish the bag.
 """
 
 from __future__ import annotations
@@ -12,14 +10,26 @@ import re
 import sys
 import time
 
-import rclpy
-from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
 
 from ctcr_planner.bag.recorder import BagRecorder
-from ctcr_planner.bag.spin import spin_until_stopped
+
+from .common import (STARTUP_ERRORS, ParamSpec, declare_parameters, run_node, string_list_parameter,
+                     usage_text)
+
+PARAMETERS = (
+    ParamSpec("bag", "", "output bag directory, must not exist (default: runs/<local time>)"),
+    ParamSpec("include", (), "regular expressions: record only topics matching one (default: all)"),
+    ParamSpec("exclude", (), "regular expressions: do not record topics matching one"),
+    ParamSpec("compression", "none", "chunk compression", choices=("none", "zstd")),
+    ParamSpec("chunk_size", 1 << 20, "chunk size [bytes]", (1, 1 << 30)),
+    ParamSpec("discovery_period", 1.0, "period of the search for new topics [s]", (0.01, 3600.0)),
+    ParamSpec("flush_period", 1.0,
+              "an open chunk is written at least this often [s]; 0: only when full", (0.0, 3600.0)),
+    ParamSpec("queue_depth", 1000, "history depth of the recording subscriptions", (1, 1 << 20)),
+)
+
+INTERFACES = (("subscribes", "(every topic)", "raw CDR, QoS matched to the publishers"),)
 
 
 def default_bag_dir() -> str:
@@ -32,24 +42,15 @@ class RecorderNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__("recorder", **kwargs)
-        self.declare_parameter("bag", "")
-        self.declare_parameter("compression", "none")
-        self.declare_parameter("chunk_size", 1 << 20)
-        self.declare_parameter("discovery_period", 1.0)
-        self.declare_parameter("flush_period", 1.0)
-        self.declare_parameter("queue_depth", 1000)
+        declare_parameters(self, PARAMETERS)
         param = self.get_parameter
         self.recorder = BagRecorder(
             self, param("bag").value or default_bag_dir(),
-            include=self._string_list("include"), exclude=self._string_list("exclude"),
+            include=string_list_parameter(self, "include"),
+            exclude=string_list_parameter(self, "exclude"),
             compression=param("compression").value, chunk_size=param("chunk_size").value,
             discovery_period=param("discovery_period").value,
             flush_period=param("flush_period").value, queue_depth=param("queue_depth").value)
-
-    def _string_list(self, name: str) -> list[str]:
-        """A string-array parameter that defaults to the empty list."""
-        self.declare_parameter(name, Parameter.Type.STRING_ARRAY)
-        return self.get_parameter_or(name, Parameter(name, value=[])).value
 
     def destroy_node(self):
         self.recorder.close()
@@ -58,19 +59,9 @@ class RecorderNode(Node):
 
 def main(args=None) -> int:
     """Record until SIGINT/SIGTERM; returns the exit status (1: the bag could not be created)."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        node = RecorderNode()
-    except (OSError, ValueError, re.error, InvalidParameterTypeException) as exc:
-        rclpy.logging.get_logger("recorder").error(f"cannot record: {exc}")
-        rclpy.try_shutdown()
-        return 1
-    try:
-        spin_until_stopped(node)
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    usage = usage_text("recorder_node", __doc__.split("\n\n")[0], PARAMETERS, INTERFACES)
+    return run_node(RecorderNode, usage, args,
+                    startup_errors=(*STARTUP_ERRORS, re.error))
 
 
 if __name__ == "__main__":

@@ -1,73 +1,62 @@
-"""``ros2 run ctcr_planner replay_node --ros-args -p bag:=DIR``: republish a recorded bag.
+"""replay_node: republishes a recorded bag with its original QoS and timing.
 
-Parameters: ``bag`` (bag directory or ``.mcap`` file, required), ``rate`` (speed factor),
-``start_offset`` [s] (skip the bag's first seconds), ``topics`` (only these; default all),
-``loop``, ``wait_for_subscribers`` [s] (bounded wait for subscribers of volatile topics). Exits
-when playback ends, on SIGINT/SIGTERM, or with status 1 and a one-line error for a bad bag.
+Exits when playback ends, on SIGINT/SIGTERM, or with status 1 and a one-line error for a bad bag
+or bad parameters (ctcr_planner.bag.replay).
 """
 
 from __future__ import annotations
 
 import sys
 
-import rclpy
-from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
 
 from ctcr_planner.bag.reader import BagError
 from ctcr_planner.bag.replay import BagReplayer
-from ctcr_planner.bag.spin import spin_until_stopped
+
+from .common import (STARTUP_ERRORS, ParamSpec, declare_parameters, run_node, string_list_parameter,
+                     usage_text)
+
+PARAMETERS = (
+    ParamSpec("bag", "", "bag directory or .mcap file (required)"),
+    ParamSpec("rate", 1.0, "playback speed factor (2.0: twice as fast)"),
+    ParamSpec("start_offset", 0.0, "skip the bag's first seconds [s]"),
+    ParamSpec("topics", (), "replay only these topics (default: all)"),
+    ParamSpec("loop", False, "repeat until interrupted"),
+    ParamSpec("wait_for_subscribers", 5.0,
+              "bounded wait [s] for subscribers of volatile topics before sending"),
+)
+
+INTERFACES = (("publishes", "(every recorded topic)", "raw CDR with the recorded QoS"),)
 
 
 class ReplayNode(Node):
-    """A node that owns a :class:`BagReplayer` configured from its parameters."""
+    """A node that owns a :class:`BagReplayer` configured from its parameters; playback starts
+    when the node is created."""
 
     def __init__(self, **kwargs):
         super().__init__("replay", **kwargs)
-        self.declare_parameter("bag", "")
-        self.declare_parameter("rate", 1.0)
-        self.declare_parameter("start_offset", 0.0)
-        self.declare_parameter("topics", Parameter.Type.STRING_ARRAY)
-        self.declare_parameter("loop", False)
-        self.declare_parameter("wait_for_subscribers", 5.0)
+        declare_parameters(self, PARAMETERS)
         param = self.get_parameter
         bag = param("bag").value
         if not bag:
             raise BagError("parameter 'bag' is required (--ros-args -p bag:=DIR)")
         self.replayer = BagReplayer(
             self, bag, rate=param("rate").value, start_offset=param("start_offset").value,
-            topics=self.get_parameter_or("topics", Parameter("topics", value=[])).value,
-            loop=param("loop").value, wait_for_subscribers=param("wait_for_subscribers").value)
+            topics=string_list_parameter(self, "topics") or None, loop=param("loop").value,
+            wait_for_subscribers=param("wait_for_subscribers").value)
+        self.replayer.start()
 
     def destroy_node(self):
         self.replayer.stop()
         return super().destroy_node()
 
 
-def run_replay(**node_kwargs) -> int:
-    """Replay with a :class:`ReplayNode` in the initialised default context; the exit status."""
-    try:
-        node = ReplayNode(**node_kwargs)
-    except (BagError, InvalidParameterTypeException) as exc:
-        rclpy.logging.get_logger("replay").error(str(exc))
-        return 1
-    try:
-        node.replayer.start()
-        spin_until_stopped(node, done=node.replayer.done.is_set)
-        return 1 if node.replayer.error else 0
-    finally:
-        node.destroy_node()
-
-
 def main(args=None) -> int:
     """Replay a bag once (or looping until SIGINT/SIGTERM); returns the exit status."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        return run_replay()
-    finally:
-        rclpy.try_shutdown()
+    usage = usage_text("replay_node", __doc__.split("\n\n")[0], PARAMETERS, INTERFACES)
+    return run_node(ReplayNode, usage, args, startup_errors=(*STARTUP_ERRORS, BagError),
+                    done=lambda node: node.replayer.done.is_set(),
+                    exit_status=lambda node: 1 if node.replayer.error else 0)
 
 
 if __name__ == "__main__":
