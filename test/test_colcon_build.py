@@ -36,9 +36,10 @@ CHECK_INSTALL = textwrap.dedent("""
 
 
 def colcon_build(workspace: Path, *extra: str) -> subprocess.CompletedProcess:
-    colcon = shutil.which("colcon", path=str(Path(sys.prefix) / "bin"))
-    assert colcon, "colcon is not installed in the venv"
-    env = dict(os.environ, AMENT_PREFIX_PATH=sys.prefix)
+    colcon = shutil.which("colcon", path=str(Path(sys.prefix) / "bin")) or shutil.which("colcon")
+    assert colcon, "colcon is not installed"
+    env = dict(os.environ)
+    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)  # the venv is the ROS prefix
     return subprocess.run(
         [colcon, "--log-base", str(workspace / "log"), "build", "--base-paths", str(REPO),
          "--build-base", str(workspace / "build"), "--install-base", str(workspace / "install"),

@@ -1,4 +1,8 @@
-"""The installed package is what `ros2 run` and the ament index resolve (pip path into the venv)."""
+"""The installed package is what `ros2 run` and the ament index resolve.
+
+With the README's set-up that is the pip install into the venv (its prefix is the ROS prefix);
+the same checks hold for a sourced colcon install tree.
+"""
 
 import sys
 from pathlib import Path
@@ -11,9 +15,11 @@ from ctcr_planner.ros2_run import EXECUTABLES, PACKAGE, ros2_run_executable
 REPO = Path(__file__).resolve().parents[1]
 
 
-def test_package_is_in_the_ament_index():
+def test_package_is_in_the_ament_index_where_its_interfaces_are_imported_from():
+    import ctcr_planner.msg as msg
+
     content, prefix = get_resource("packages", PACKAGE)
-    assert Path(prefix) == Path(sys.prefix)
+    assert Path(msg.__file__).resolve().is_relative_to(Path(prefix).resolve()), (msg.__file__, prefix)
     interfaces, _ = get_resource("rosidl_interfaces", PACKAGE)
     assert set(interfaces.split()) >= {"msg/PlanRequest.msg", "msg/PlanResult.msg",
                                        "msg/PlanProgress.msg", "msg/ControlPoint.msg", "msg/ExecutionStatus.msg",
@@ -42,8 +48,3 @@ def test_ros2_run_finds_exactly_one_launcher(executable):
     interpreter = Path(path.read_text().splitlines()[0].removeprefix("#!"))
     assert interpreter.parent == Path(sys.prefix) / "bin", f"{path} runs {interpreter}, not the venv's python"
 
-
-def test_installed_interfaces_come_from_the_venv():
-    import ctcr_planner.msg as msg
-
-    assert Path(msg.__file__).is_relative_to(Path(sys.prefix))
