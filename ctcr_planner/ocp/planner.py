@@ -75,7 +75,7 @@ class PlannerOptions:
 
     intervals_per_segment, substeps: the kinematics discretisation (``KinematicsModel`` options).
     One shooting interval of 4 RK4 steps per segment keeps the tip within ~1e-7 m of the converged
-    BVP solution on the Table 1 robot while halving the NLP size of the model's default.
+    BVP solution on the Table 1 robot at half the per-node work of the model's default (8 steps).
     max_iterations, max_wall_time: IPOPT limits; time_limit: default per-request wall-clock limit.
     verification_tolerance [m]: allowed backbone mismatch between the NLP and forward kinematics.
     ipopt: extra IPOPT options overriding :data:`IPOPT_OPTIONS`.
