@@ -73,12 +73,12 @@ def test_joint_convention_round_trip_names_and_limits():
 class Graph:
     """planner_node (and optionally sim_node) plus a user node that records every output."""
 
-    def __init__(self, ros, planner=(), sim=True, sim_params=()):
+    def __init__(self, ros, planner=(), sim=True, sim_params=(), sim_class=None):
         self.ros = ros
         self.planner = ros.add(PlannerNode(context=ros.context, parameter_overrides=[
             Parameter("intervals", value=INTERVALS), Parameter("trajectory_duration", value=DURATION),
             *planner]))
-        self.sim = (ros.add(SimNode(context=ros.context, parameter_overrides=[
+        self.sim = (ros.add((sim_class or SimNode)(context=ros.context, parameter_overrides=[
             Parameter("rate_hz", value=SIM_RATE), *sim_params])) if sim else None)
         self.user = ros.node("user")
         self.received = defaultdict(list)
@@ -177,6 +177,47 @@ def test_target_pose_is_planned_executed_and_reached(ros):
     tip_error = np.linalg.norm(np.array([tip.x, tip.y, tip.z]) - TARGET_6_1)
     assert tip_error <= result.tip_position_error + TIP_TOLERANCE
     assert 0 < result.tip_position_error < 0.01
+
+
+class RecordingSim(SimNode):
+    """sim_node that records (elapsed trajectory time, joint state) after every integration step."""
+
+    def __init__(self, **kwargs):
+        self.steps = []
+        super().__init__(**kwargs)
+
+    def _integrate(self) -> None:
+        execution = self.execution
+        super()._integrate()
+        if execution is not None:
+            self.steps.append((execution.elapsed, self.joints.copy()))
+
+
+def test_the_sim_passes_through_every_planned_point(ros):
+    """The trajectory carries at t_k the rate of the interval starting there (0 at the end) and
+    the sim holds it until the next point, so the executed joint state equals the planned y(t_k)
+    at every node, interior ones included (with node-averaged rates, interpolated linearly, the
+    interior nodes were off by millimetres for lambda2 = 200)."""
+    graph = Graph(ros, sim_class=RecordingSim)
+    graph.publish("plan_request", plan_request_6_1("through-nodes", lambda2=200.0))
+    result = graph.next_result()
+    assert result.status == PlanResult.STATUS_SUCCEEDED, result.message
+    planned = np.array([controls_to_joints(np.concatenate([p.segment_lengths, p.rotations]), N_TUBES)
+                        for p in result.points])
+    trajectory = graph.latest("planned_trajectory")
+    velocities = np.array([p.velocities for p in trajectory.points])
+    np.testing.assert_array_equal(velocities[-1], 0.0)
+    intervals = np.diff(planned, axis=0) / (DURATION / INTERVALS)   # the constant interval rates
+    np.testing.assert_allclose(velocities[:-1], intervals, atol=1e-9, rtol=0)
+    assert np.abs(np.diff(intervals, axis=0)).max() > 1e-3, "rates constant: the test shows nothing"
+
+    graph.wait_for_state(ExecutionStatus.STATE_SUCCEEDED)
+    steps = graph.sim.steps
+    for k, t_k in enumerate(np.linspace(0.0, DURATION, INTERVALS + 1)[1:], start=1):
+        elapsed, joints = min(steps, key=lambda step: abs(step[0] - t_k))
+        assert abs(elapsed - t_k) < 1e-9, (k, elapsed)   # 500 Hz steps land on the nodes
+        np.testing.assert_allclose(joints, planned[k], atol=INTEGRATION_TOLERANCE, rtol=0,
+                                   err_msg=f"node {k}")
 
 
 def check_plan_markers(markers: MarkerArray, nodes: int) -> None:
@@ -393,7 +434,7 @@ def test_the_initial_condition_is_the_last_good_joint_state(ros):
 
 def test_the_time_limit_holds(ros):
     graph = Graph(ros, sim=False)
-    limit = 0.05
+    limit = 1e-6   # no solve ends within it, on any machine
     graph.publish("plan_request", plan_request_6_1("limited", lambda2=200.0, time_limit=limit))
     result = graph.next_result()
     assert result.status == PlanResult.STATUS_TIME_LIMIT, result.message

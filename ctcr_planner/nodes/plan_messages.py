@@ -167,6 +167,8 @@ def request_from_problem(problem: PlanProblem, intervals: int, frame_id: str) ->
 
 
 def _control_points(result: PlanResult, n_tubes: int) -> list[ControlPoint]:
+    """ControlPoints at the nodes; their rates are v(t_k) = the mean of the adjacent interval
+    rates (PlanResult.rates_at_nodes), unlike the trajectory's (see :func:`trajectory_message`)."""
     if result.controls.shape[0] == 0:
         return []
     rates = result.rates_at_nodes()
@@ -194,16 +196,30 @@ def _duration(seconds: float) -> Duration:
     return Duration(sec=nanoseconds // 10**9, nanosec=nanoseconds % 10**9)
 
 
+def stamp_seconds(stamp) -> float:
+    """Seconds of a builtin_interfaces Time or Duration (sec + nanosec)."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def interval_velocities(result: PlanResult) -> np.ndarray:
+    """(m + 1, 2N) velocities in pseudo-time of the trajectory points: at t_k (k < m) the rate
+    v_{k+1/2} of the interval [t_k, t_{k+1}] starting there (y(t) is piecewise linear, eq. 18),
+    and 0 at t_m (the motion ends). Held constant between points (zero-order hold), they carry the
+    plan through every y(t_k) exactly."""
+    rates = np.asarray(result.rates, float).reshape(-1, result.controls.shape[1])
+    return np.vstack([rates, np.zeros((1, result.controls.shape[1]))])
+
+
 def trajectory_message(result: PlanResult, header: Header, n_tubes: int,
                        duration: float) -> JointTrajectory:
     """The plan as a JointTrajectory: t_k -> time_from_start = t_k * duration, positions = joints
-    of y(t_k), velocities = joint rates of v(t_k) / duration (v(t_k): the mean of the adjacent
-    interval rates, one-sided at both ends, as in the PlanResult's ControlPoints)."""
-    rates = result.rates_at_nodes()
+    of y(t_k), velocities = joint rates of :func:`interval_velocities` / duration: at point k < m
+    the velocity of the interval starting there, 0 at the last point; a driver holds each point's
+    velocity until the next point (zero-order hold, as sim_node does)."""
     points = [JointTrajectoryPoint(positions=controls_to_joints(y, n_tubes).tolist(),
                                    velocities=(controls_to_joints(v, n_tubes) / duration).tolist(),
                                    time_from_start=_duration(t * duration))
-              for t, y, v in zip(result.times, result.controls, rates)]
+              for t, y, v in zip(result.times, result.controls, interval_velocities(result))]
     return JointTrajectory(header=header, joint_names=joint_names(n_tubes), points=points)
 
 

@@ -6,10 +6,10 @@ point sizes, finite values, increasing times; otherwise a logged rejection and E
 REJECTED) and integrates its commanded joint velocities at a fixed rate ``rate_hz`` from its
 current state, clamped to the length bounds of the robot YAML (a clamp is logged and reported).
 
-Velocity command: linear between the trajectory points (held at the first point's velocity before
-it), integrated exactly over every step. For the planner's trajectories (node velocities = mean of
-the adjacent interval rates, one-sided at both ends) the integral over the whole trajectory
-telescopes to y(1) - y(0), so the driver ends on the plan's last point to rounding.
+Velocity command: piecewise constant (zero-order hold): each point's velocity holds from its
+time until the next point's (the first point's also before it), integrated exactly over every
+step. The planner's trajectories carry at t_k the rate of the interval [t_k, t_{k+1}] (0 at the
+last point), so the joint state passes through every planned point y(t_k) to rounding.
 
 Publishes ``joint_states`` at ``rate_hz``; ``tip_pose``, ``backbone`` markers (forward kinematics
 of ctcr_planner.model) and a periodic ``execution_status`` at ``visualization_rate_hz``; the
@@ -37,6 +37,7 @@ from ctcr_planner.msg import ExecutionStatus
 from .common import (DEFAULT_ROBOT_FILE, ParamSpec, declare_parameters, resolve_robot_file,
                      run_node, usage_text)
 from .markers import robot_markers
+from .plan_messages import stamp_seconds
 from .topics import EXECUTED_TRAJECTORY_QOS, QOS
 
 # Paper section 6.1's y(0): L = (0.04, 0.06, 0.05) m (note 10: unit 0.1 m), theta = (0.5, 3.64, 3.84).
@@ -73,8 +74,9 @@ class TrajectoryRejected(ValueError):
 
 @dataclass
 class VelocityProfile:
-    """Joint velocities linear between the points (times (P,), velocities (P, 2N)), constant
-    before the first point; :meth:`displacement` integrates it exactly."""
+    """Joint velocities piecewise constant (zero-order hold): point i's velocity from t_i until
+    t_{i+1} (times (P,), velocities (P, 2N)), the first point's also before t_0, the last point's
+    at t_{P-1} (where the execution ends); :meth:`displacement` integrates it exactly."""
 
     times: np.ndarray
     velocities: np.ndarray
@@ -82,32 +84,30 @@ class VelocityProfile:
 
     def __post_init__(self):
         steps = np.diff(self.times)[:, None]
-        pieces = (self.velocities[:-1] + self.velocities[1:]) / 2 * steps
+        pieces = self.velocities[:-1] * steps
         self._integral = np.vstack([np.zeros((1, self.velocities.shape[1])), np.cumsum(pieces, 0)])
 
     @property
     def duration(self) -> float:
         return float(self.times[-1])
 
+    def _segment(self, t: float) -> int:
+        """Index i of the point whose velocity holds at t (t_i <= t < t_{i+1}; 0 before t_0)."""
+        return max(int(np.searchsorted(self.times, t, side="right")) - 1, 0)
+
     def velocity(self, t: float) -> np.ndarray:
-        return np.array([np.interp(t, self.times, v) for v in self.velocities.T])
+        return self.velocities[self._segment(t)].copy()
 
     def _antiderivative(self, t: float) -> np.ndarray:
         """int_{t_0}^t v (negative before t_0, where v is the first point's velocity)."""
         if t <= self.times[0]:
             return (t - self.times[0]) * self.velocities[0]
-        i = min(int(np.searchsorted(self.times, t, side="right")) - 1, len(self.times) - 2)
-        tau, h = t - self.times[i], self.times[i + 1] - self.times[i]
-        slope = (self.velocities[i + 1] - self.velocities[i]) / h
-        return self._integral[i] + self.velocities[i] * tau + slope * tau**2 / 2
+        i = min(self._segment(t), len(self.times) - 1)
+        return self._integral[i] + self.velocities[i] * (t - self.times[i])
 
     def displacement(self, t0: float, t1: float) -> np.ndarray:
         """int_{t0}^{t1} v(t) dt for 0 <= t0 <= t1 <= duration."""
         return self._antiderivative(t1) - self._antiderivative(t0)
-
-
-def _seconds(duration) -> float:
-    return duration.sec + duration.nanosec * 1e-9
 
 
 def check_trajectory(msg: JointTrajectory, n_tubes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -126,7 +126,7 @@ def check_trajectory(msg: JointTrajectory, n_tubes: int) -> tuple[np.ndarray, np
             velocities.append(order_by_name(msg.joint_names, point.velocities, n_tubes))
         except ValueError as exc:
             raise TrajectoryRejected(f"point {i}: {exc} (positions and velocities needed)") from exc
-        times.append(_seconds(point.time_from_start))
+        times.append(stamp_seconds(point.time_from_start))
     times, positions, velocities = np.array(times), np.array(positions), np.array(velocities)
     if not (np.all(np.isfinite(positions)) and np.all(np.isfinite(velocities))):
         raise TrajectoryRejected("positions or velocities contain NaN or inf")
