@@ -73,3 +73,16 @@ def test_fk_errors_go_to_stderr_without_traceback(tmp_path, configs, message):
 def test_fk_missing_robot_file(tmp_path):
     proc = run_fk(tmp_path, [], "--robot", str(tmp_path / "nope.yaml"))
     assert proc.returncode != 0 and "nope.yaml" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_installed_console_script_finds_the_shipped_robot_outside_the_repository(tmp_path):
+    """``ctcr-planner fk`` without --robot, run from a directory that is not the repository: the
+    default robot comes from the installed share/ctcr_planner/config, not from site-packages."""
+    script = Path(sys.prefix) / "bin" / "ctcr-planner"
+    assert script.is_file(), f"{script}: console script not installed (source scripts/env.sh)"
+    path = tmp_path / "configs.json"
+    path.write_text(json.dumps([{"L": [0.04, 0.06, 0.05], "theta": [0.5, 3.64, 3.84]}]))
+    proc = subprocess.run([str(script), "fk", str(path)], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert len(json.loads(proc.stdout)) == 1

@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -31,6 +32,23 @@ def test_plan_rejects_an_invalid_override():
     assert done.returncode == 1
     result = json.loads(done.stdout)
     assert result["status"] == "INVALID_REQUEST" and "lambda0" in result["message"]
+
+
+def test_installed_console_script_plans_a_shipped_example_by_name_outside_the_repository(tmp_path):
+    """The shipped examples come from the installed share/ctcr_planner/config (not site-packages)."""
+    script = Path(sys.prefix) / "bin" / "ctcr-planner"
+    assert script.is_file(), f"{script}: console script not installed (source scripts/env.sh)"
+    done = subprocess.run([str(script), "plan", "6_3_reorient", "--set", "intervals=2", "--json"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["status"] == "SUCCEEDED"
+
+
+def test_plan_names_the_shipped_examples_for_an_unknown_one(tmp_path):
+    done = subprocess.run([sys.executable, "-m", "ctcr_planner", "plan", "no_such_example"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=240)
+    assert done.returncode == 1 and "Traceback" not in done.stderr
+    assert "6_3_reorient" in done.stderr
 
 
 def test_paper_tables_prints_both_tables_next_to_the_paper():

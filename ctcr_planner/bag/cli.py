@@ -9,17 +9,14 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from ctcr_planner import config
+
 from .reader import Bag, BagError
 
 
 def default_robot_file() -> str:
-    """The installed Table 1 robot (``share/ctcr_planner/config/robots/table1.yaml``)."""
-    from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-    try:
-        share = Path(get_package_share_directory("ctcr_planner"))
-    except (PackageNotFoundError, ValueError, KeyError):
-        share = Path(__file__).resolve().parents[2]
-    return str(share / "config" / "robots" / "table1.yaml")
+    """The shipped Table 1 robot (``config/robots/table1.yaml``, see :mod:`ctcr_planner.config`)."""
+    return str(config.default_robot_file())
 
 
 def add_bag_parsers(subparsers) -> None:

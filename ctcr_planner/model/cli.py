@@ -17,14 +17,15 @@ from pathlib import Path
 
 import numpy as np
 
-DEFAULT_ROBOT = Path(__file__).resolve().parents[2] / "config" / "robots" / "table1.yaml"
+from ctcr_planner.config import default_robot_file
 
 
 def add_fk_parser(subparsers) -> None:
     """Register the ``fk`` subcommand on an argparse subparsers object."""
     p = subparsers.add_parser("fk", help="forward kinematics of configurations from a JSON file")
     p.add_argument("configs", help='JSON list of {"L": [...], "theta": [...]} (SI units)')
-    p.add_argument("--robot", default=str(DEFAULT_ROBOT), help="robot YAML (default: Table 1)")
+    p.add_argument("--robot", default=None,
+                   help="robot YAML (default: the shipped Table 1 robot, config/robots/table1.yaml)")
     p.set_defaults(func=run_fk)
 
 
@@ -49,7 +50,7 @@ def run_fk(args) -> int:
     from . import KinematicsError, KinematicsModel, load_robot
 
     try:
-        robot = load_robot(args.robot)
+        robot = load_robot(args.robot or default_robot_file())
         ys = _read_configs(args.configs, robot.n_tubes)
         model = KinematicsModel(robot)
         out = []

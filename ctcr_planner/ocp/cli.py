@@ -12,7 +12,7 @@ import json
 import math
 import sys
 
-from .examples import EXAMPLES_DIR, load_example
+from .examples import EXAMPLES_DIR, find_example, load_example
 from .planner import Planner
 from .problem import InvalidProblem
 
@@ -34,7 +34,8 @@ not (note 11: Table 3 is not self-consistent, and J3's scaling changes J by a la
 def add_parsers(subparsers) -> None:
     """Register ``plan`` and ``paper-tables`` on an argparse subparsers object."""
     plan = subparsers.add_parser("plan", help="solve an example problem (config/examples/*.yaml)")
-    plan.add_argument("example", help="example YAML file")
+    plan.add_argument("example", help="example YAML file, or the name of a shipped example "
+                                       "(e.g. 6_3_reorient)")
     plan.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                       help="override a key of the file (YAML value); weights: lambda0..lambda3, lambda")
     plan.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -55,7 +56,7 @@ def _json_safe(value):
 
 def run_plan(args) -> int:
     try:
-        example = load_example(args.example, args.set)
+        example = load_example(find_example(args.example), args.set)
     except (OSError, KeyError, ValueError) as exc:
         print(f"error: {args.example}: {exc}", file=sys.stderr)
         return 1

@@ -38,11 +38,12 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ctcr_planner.config import examples_dir
 from ctcr_planner.model import KinematicsModel, Robot, load_robot
 
 from .problem import InvalidProblem, OrientationMode, PlanProblem, VolumeMeasure, Weights
 
-EXAMPLES_DIR = Path(__file__).resolve().parents[2] / "config" / "examples"
+EXAMPLES_DIR = examples_dir()   # the shipped examples (installed share/ctcr_planner/config/examples)
 WEIGHT_KEYS = {"lambda0": "lambda0", "lambda1": "lambda1", "lambda2": "lambda2",
                "lambda3": "lambda3", "lambda": "orientation"}
 
@@ -71,6 +72,19 @@ def apply_overrides(data: dict, overrides) -> dict:
         else:
             data[key.strip()] = value
     return data
+
+
+def find_example(name) -> Path:
+    """An example file: an existing path, else the name of a shipped example (with or without
+    ``.yaml``); raises FileNotFoundError naming the shipped ones."""
+    path = Path(name).expanduser()
+    if path.is_file():
+        return path
+    for candidate in (EXAMPLES_DIR / str(name), EXAMPLES_DIR / f"{name}.yaml"):
+        if candidate.is_file():
+            return candidate
+    shipped = sorted(p.stem for p in EXAMPLES_DIR.glob("*.yaml"))
+    raise FileNotFoundError(f"no such file, nor a shipped example (one of {shipped} in {EXAMPLES_DIR})")
 
 
 def load_example(path, overrides=(), model: KinematicsModel | None = None) -> Example:
