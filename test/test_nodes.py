@@ -345,6 +345,64 @@ def test_the_default_solver_is_built_at_start_up_and_reused(ros):
     assert planner.build_count == 1 and list(graph.planner._planners) == [INTERVALS]
 
 
+def test_the_solver_cache_keeps_the_default_and_the_last_m(ros):
+    """One Planner per m holds NLPs of tens of MB: only the default m's and the last used stay."""
+    graph = Graph(ros, sim=False)
+    node = graph.planner
+    assert ros.spin_until(node.solver_ready.is_set, SOLVE_TIMEOUT), "solver never ready"
+    default = node._planners[INTERVALS]
+    for m in (2, 3, 4):
+        last = node._planner(m)
+        assert node._planners == {INTERVALS: default, m: last}
+    assert node._planner(4) is last            # reused while it is the last one
+    assert node._planner(INTERVALS) is default and node._planners == {INTERVALS: default}
+
+
+def test_outputs_use_the_frame_the_request_was_validated_in(ros):
+    """frame_id changed while a request is being solved: its result, trajectory and markers keep
+    the frame it was validated in (the worker must not read the parameter again)."""
+    import threading
+
+    graph = Graph(ros, sim=False)
+    node = graph.planner
+    gate = threading.Event()
+    solve = node._solve
+    node._solve = lambda job: (gate.wait(SOLVE_TIMEOUT), solve(job))[1]   # hold the worker
+    graph.publish("plan_request", plan_request_6_1("framed"))
+    assert ros.spin_until(lambda: node._running is not None, SOLVE_TIMEOUT), "never solving"
+    assert node.set_parameters([Parameter("frame_id", value="elsewhere")])[0].successful
+    gate.set()
+    result = graph.next_result()
+    assert result.status == PlanResult.STATUS_SUCCEEDED, result.message
+    assert result.header.frame_id == FRAME
+    assert graph.latest("planned_trajectory").header.frame_id == FRAME
+    assert {m.header.frame_id for m in graph.latest("planned_backbone").markers} == {FRAME}
+    late = plan_request_6_1("late")   # validated against the new frame now
+    graph.publish("plan_request", late)
+    rejected = graph.next_result()
+    assert rejected.status == PlanResult.STATUS_INVALID_REQUEST
+    assert rejected.header.frame_id == "elsewhere" and "elsewhere" in rejected.message
+
+
+def test_reference_validation_does_not_build_a_curve(ros, monkeypatch):
+    """A reference_controls change is checked with check_follow_the_leader alone (no
+    FollowTheLeaderCurve with its CasADi function per parameter change)."""
+    from ctcr_planner.model import ftl
+
+    graph = Graph(ros, sim=False)
+
+    def no_curve(*_args, **_kwargs):
+        raise AssertionError("a FollowTheLeaderCurve was built to validate a reference")
+
+    monkeypatch.setattr(ftl.FollowTheLeaderCurve, "__init__", no_curve)
+    good = [0.04, 0.06, 0.05, 0.5, 0.5 + np.pi, 0.5 + np.pi]
+    outcome = graph.planner.set_parameters([Parameter("reference_controls", value=good)])[0]
+    assert outcome.successful, outcome.reason
+    bad = graph.planner.set_parameters([Parameter("reference_controls",
+                                                  value=[0.04, 0.06, 0.05, 0.5, 3.64, 3.84])])[0]
+    assert not bad.successful and "follow-the-leader" in bad.reason
+
+
 def test_service_gives_the_same_answer_as_the_topic(ros_any_executor):
     ros = ros_any_executor
     graph = Graph(ros, sim=False)

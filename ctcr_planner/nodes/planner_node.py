@@ -23,7 +23,12 @@ the worker first builds the solver of the default configuration (parameters inte
 volume_measure; logged when ready), so the first plan is fast; earlier requests wait for it.
 Progress is published on ``plan_progress`` from the solver's iteration callback. Plans (SUCCEEDED and
 UNREACHABLE, the best reachable plan) are published as ``planned_trajectory`` and
-``planned_backbone`` markers before their result.
+``planned_backbone`` markers before their result, all in the frame the request was validated in.
+The trajectory's point k < m carries the velocity of the interval [t_k, t_{k+1}] (the plan's y(t)
+is piecewise linear, eq. 18), the last point velocity 0: a driver holding each point's velocity
+until the next (zero-order hold, as sim_node) passes through every planned y(t_k).
+
+Solvers are cached per m: the default m's (parameter intervals) and the last one used, at most.
 """
 
 from __future__ import annotations
@@ -44,7 +49,8 @@ from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
-from ctcr_planner.model import FollowTheLeaderCurve, load_robot
+from ctcr_planner.model import load_robot
+from ctcr_planner.model.ftl import check_follow_the_leader
 from ctcr_planner.model.joints import joints_to_controls, order_by_name
 from ctcr_planner.msg import PlanProgress, PlanRequest
 from ctcr_planner.msg import PlanResult as PlanResultMsg
@@ -120,6 +126,7 @@ class PlanJob:
 
     request_id: str
     problem: PlanProblem | None        # None for a request answered without solving
+    frame_id: str                      # the planner frame the request was validated in
     intervals: int
     time_limit: float
     duration: float
@@ -186,7 +193,7 @@ class PlannerNode(Node):
     def _reference_problem(self, value) -> str | None:
         """Why ``value`` is not a follow-the-leader reference y_FTL of this robot (None if it is)."""
         try:
-            FollowTheLeaderCurve(self.robot, check_controls("reference_controls", self.robot, value))
+            check_follow_the_leader(self.robot, check_controls("reference_controls", self.robot, value))
         except ValueError as exc:
             return str(exc)
         return None
@@ -262,7 +269,8 @@ class PlannerNode(Node):
             job = self._job(request, request_id, received)
         except InvalidProblem as exc:
             result = PlanResult(PlanStatus.INVALID_REQUEST, str(exc), request_id=request_id)
-            self._answer(PlanJob(request_id, None, 0, 0.0, 0.0, received, future), result)
+            self._answer(PlanJob(request_id, None, self._parameter("frame_id"), 0, 0.0, 0.0,
+                                 received, future), result)
             return
         job.future = future
         self._submit(job)
@@ -291,7 +299,7 @@ class PlannerNode(Node):
         time_limit = request.time_limit or self._parameter("time_limit")
         if not time_limit > 0:
             raise InvalidProblem(f"time_limit must be > 0 s, got {time_limit}")
-        return PlanJob(request_id, problem, intervals, time_limit,
+        return PlanJob(request_id, problem, frame, intervals, time_limit,
                        self._parameter("trajectory_duration"), received)
 
     def _check_reach(self, target: np.ndarray) -> None:
@@ -348,9 +356,16 @@ class PlannerNode(Node):
             self.solver_ready.set()
 
     def _planner(self, intervals: int) -> Planner:
-        if intervals not in self._planners:
-            self._planners[intervals] = Planner(self.robot, intervals=intervals)
-        return self._planners[intervals]
+        """The Planner of m = ``intervals`` (worker thread only). The cache keeps the default m's
+        planner (parameter intervals, prebuilt) and the last one used: each holds NLPs of tens of
+        MB, and m may be anything up to MAX_INTERVALS."""
+        planner = self._planners.get(intervals)
+        if planner is None:
+            planner = Planner(self.robot, intervals=intervals)
+        keep = {self._parameter("intervals"), intervals}
+        self._planners = {m: p for m, p in self._planners.items() if m in keep}
+        self._planners[intervals] = planner
+        return planner
 
     def _solve(self, job: PlanJob) -> PlanResult:
         def on_iteration(progress):
@@ -377,7 +392,7 @@ class PlannerNode(Node):
         if job.answered or not self._may_publish():
             return
         job.answered = True
-        header = Header(stamp=self.get_clock().now().to_msg(), frame_id=self._parameter("frame_id"))
+        header = Header(stamp=self.get_clock().now().to_msg(), frame_id=job.frame_id)
         message = result_message(result, header, self.n_tubes)
         self.get_logger().info(f"request {job.request_id}: {_summary(message)}")
         if result.status.has_plan:
