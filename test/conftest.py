@@ -5,9 +5,11 @@ of its nodes, and a clean teardown (executor shut down, every node destroyed, co
 and destroyed, so no DDS participant or thread survives the test). Discovery is switched off
 (``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF``): nodes of one context talk to each other, but nothing
 crosses to other contexts or other processes on the machine. Tests that start separate processes
-use ``ros_domain`` instead (localhost discovery on a domain id unique to the test run).
+use ``ros_domain`` or ``demo_domains`` instead (localhost discovery on domain ids of their own
+xdist worker, see DOMAIN_SLOTS).
 """
 
+import itertools
 import os
 import sys
 import time
@@ -95,10 +97,60 @@ def ros_any_executor(request):
         harness.close()
 
 
+# ROS domains of the tests that start processes (localhost discovery; ids 0..101 are valid):
+# process tests (``ros_domain``) one id per worker in PROCESS_DOMAINS, demo tests (``demo_domains``)
+# a block of DEMO_BLOCK ids per worker in DEMO_DOMAINS; the two ranges are disjoint, and so are
+# the workers' ids (for up to DOMAIN_SLOTS xdist workers: gwN takes slot N).
+DOMAIN_SLOTS = 25
+PROCESS_DOMAINS = range(1, 1 + DOMAIN_SLOTS)                               # 1..25
+DEMO_BLOCK = 3
+DEMO_DOMAINS = range(PROCESS_DOMAINS.stop, PROCESS_DOMAINS.stop + DEMO_BLOCK * DOMAIN_SLOTS)  # 26..100
+
+
+def domain_slot(environ=os.environ, pid: int | None = None) -> int:
+    """This worker's slot 0..DOMAIN_SLOTS-1: N of PYTEST_XDIST_WORKER=gwN (disjoint between the
+    workers of one run), else (no xdist) derived from the pid (separate runs rarely collide)."""
+    worker = environ.get("PYTEST_XDIST_WORKER", "")
+    if worker.startswith("gw") and worker[2:].isdigit():
+        return int(worker[2:]) % DOMAIN_SLOTS
+    return (os.getpid() if pid is None else pid) % DOMAIN_SLOTS
+
+
+def process_domain(environ=os.environ, pid: int | None = None) -> int:
+    """The process tests' domain: CTCR_TEST_DOMAIN_ID if set, else PROCESS_DOMAINS[slot]."""
+    if environ.get("CTCR_TEST_DOMAIN_ID"):
+        return int(environ["CTCR_TEST_DOMAIN_ID"])
+    return PROCESS_DOMAINS[domain_slot(environ, pid)]
+
+
+def demo_domain_block(environ=os.environ, pid: int | None = None) -> list[int]:
+    """The demo tests' DEMO_BLOCK domains of this worker (in DEMO_DOMAINS)."""
+    start = DEMO_DOMAINS.start + DEMO_BLOCK * domain_slot(environ, pid)
+    return list(range(start, start + DEMO_BLOCK))
+
+
 @pytest.fixture(scope="session")
 def ros_domain() -> int:
-    """A ROS domain id unique to this test run, for tests that start separate processes."""
-    return int(os.environ.get("CTCR_TEST_DOMAIN_ID", 1 + os.getpid() % 100))
+    """A ROS domain id of this worker, for tests that start separate processes."""
+    return process_domain()
+
+
+class DemoDomains:
+    """The worker's demo domains, handed out in turn (a domain just left by one demo's nodes is
+    not the next demo's)."""
+
+    def __init__(self, block: list[int]):
+        self.block = block
+        self._turn = itertools.count()
+
+    def next(self) -> int:
+        return self.block[next(self._turn) % len(self.block)]
+
+
+@pytest.fixture(scope="session")
+def demo_domains() -> DemoDomains:
+    """Domains for ``demo --domain-id`` (disjoint from ``ros_domain`` and other workers')."""
+    return DemoDomains(demo_domain_block())
 
 
 @pytest.fixture

@@ -175,21 +175,21 @@ def demo_env():
     return env
 
 
-def demo_args(tmp_path: Path, *extra: str) -> list[str]:
-    """--short into tmp_path/run, on a random free domain (the demo checks that it is free, so
-    parallel test sessions on this machine do not disturb each other)."""
-    return ["--short", "--out", str(tmp_path / "run"), *extra]
+def demo_args(tmp_path: Path, domain: int, *extra: str) -> list[str]:
+    """--short into tmp_path/run on ``domain`` (from the ``demo_domains`` fixture: this xdist
+    worker's, disjoint from the other workers' and from the process tests' ``ros_domain``)."""
+    return ["--short", "--out", str(tmp_path / "run"), "--domain-id", str(domain), *extra]
 
 
 # ---- a full short run --------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
-def short_run(tmp_path_factory):
+def short_run(tmp_path_factory, demo_domains):
     """One complete ``demo --short`` run (shared by the checks below)."""
     tmp_path = tmp_path_factory.mktemp("demo")
     env = dict(os.environ)
     started = time.monotonic()
-    demo = DemoProcess(demo_args(tmp_path), env)
+    demo = DemoProcess(demo_args(tmp_path, demo_domains.next()), env)
     status = demo.finish()
     return demo, status, tmp_path / "run", time.monotonic() - started
 
@@ -280,10 +280,10 @@ STAGES = {
                                                  ("execution", signal.SIGINT, 3)],
                          ids=["probe", "startup", "waiting", "solve", "execution", "sigterm", "ctrl-c-x3"])
 def test_a_signal_at_any_stage_leaves_no_process_and_a_readable_bag(tmp_path, demo_env, stage,
-                                                                     signum, repeat):
+                                                                     signum, repeat, demo_domains):
     """Interrupted (repeat > 1: Ctrl-C pressed again while it stops), the demo still stops every
     node itself, the recorder last and cleanly, and exits 128 + signal."""
-    demo = DemoProcess(demo_args(tmp_path, "--no-plots"), demo_env)
+    demo = DemoProcess(demo_args(tmp_path, demo_domains.next(), "--no-plots"), demo_env)
     try:
         demo.wait_for_line(STAGES[stage])
         for _ in range(repeat):
@@ -307,9 +307,9 @@ def test_a_signal_at_any_stage_leaves_no_process_and_a_readable_bag(tmp_path, de
             assert messages.get("/plan_request"), sorted(messages)
 
 
-def test_an_unreachable_target_fails_with_a_clear_message(tmp_path, ros_domain, demo_env):
+def test_an_unreachable_target_fails_with_a_clear_message(tmp_path, demo_domains, demo_env):
     """Also: the simulator starts in the example's y(0) (here overridden; [theta, L] in 0.1 m)."""
-    demo = DemoProcess(demo_args(tmp_path, "--no-plots", "--domain-id", str(ros_domain),
+    demo = DemoProcess(demo_args(tmp_path, demo_domains.next(), "--no-plots",
                                  "--target", "1", "1", "1",
                                  "--set", "initial_controls=[0.6, 3.5, 3.9, 0.45, 0.55, 0.5]"),
                        demo_env)
@@ -341,12 +341,12 @@ def test_the_readme_command_sets_up_and_runs_the_demo_verb():
     assert "--short" in completed.stdout and "--example FILE" in completed.stdout
 
 
-def test_a_busy_domain_is_refused(tmp_path, demo_env):
+def test_a_busy_domain_is_refused(tmp_path, demo_env, demo_domains):
     """--domain-id of a domain with nodes on it (another demo's) is refused: at once if discovery
     shows them within the initial probe, else before the request goes out (it then stops the
     nodes it started); the other demo carries on."""
-    first = DemoProcess(["--short", "--duration", "30", "--no-plots", "--out", str(tmp_path / "a")],
-                        demo_env)
+    first = DemoProcess(["--short", "--duration", "30", "--no-plots", "--out", str(tmp_path / "a"),
+                         "--domain-id", str(demo_domains.next())], demo_env)
     try:
         line = first.wait_for_line(r"ROS domain \d+ \(localhost only\)")
         domain = re.search(r"ROS domain (\d+)", line).group(1)
@@ -367,11 +367,29 @@ def test_a_busy_domain_is_refused(tmp_path, demo_env):
     assert_nothing_left(first)
 
 
-def test_bad_options_fail_before_starting_anything(tmp_path, demo_env):
-    demo = DemoProcess(["--example", "no_such_example", "--out", str(tmp_path / "run")], demo_env)
+def test_bad_options_fail_before_starting_anything(tmp_path, demo_env, demo_domains):
+    demo = DemoProcess(["--example", "no_such_example", "--out", str(tmp_path / "run"),
+                        "--domain-id", str(demo_domains.next())], demo_env)
     assert demo.finish() == 1
     assert "example 'no_such_example' not found" in demo.output
     assert not demo.child_pids()
+
+
+def test_test_domains_are_disjoint_between_workers_and_kinds():
+    """xdist worker gwN gets its own process-test domain and demo block; the two kinds never share
+    an id; every id is valid (0..101) also without any of the variables (plain pytest)."""
+    from conftest import DOMAIN_SLOTS, demo_domain_block, process_domain
+
+    seen = {}
+    for n in range(DOMAIN_SLOTS):
+        environ = {"PYTEST_XDIST_WORKER": f"gw{n}"}
+        for domain in [process_domain(environ), *demo_domain_block(environ)]:
+            assert 0 <= domain <= 101 and domain not in seen, (n, domain, seen.get(domain))
+            seen[domain] = n
+    for pid in (1, 99, 12345):
+        plain = [process_domain({}, pid), *demo_domain_block({}, pid)]
+        assert all(0 <= d <= 101 for d in plain) and process_domain({}, pid) not in plain[1:]
+    assert process_domain({"CTCR_TEST_DOMAIN_ID": "7", "PYTEST_XDIST_WORKER": "gw3"}) == 7
 
 
 # ---- the request the demo sends ----------------------------------------------------------------------
