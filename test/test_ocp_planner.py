@@ -1,5 +1,7 @@
 """Planner: the section 6 examples' properties, verification, warm start, time limit, callback."""
 
+import dataclasses
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -10,6 +12,7 @@ from ctcr_planner.ocp import objectives as obj
 from ctcr_planner.ocp.examples import EXAMPLES_DIR, load_example
 from ctcr_planner.ocp.grid import resample_in_time, trapezoid_weights
 from ctcr_planner.ocp.nlp import DISTANCE_SMOOTHING
+from ctcr_planner.ocp.result import PlanResult, SolverState
 
 M = 5   # intervals: enough for the properties below, small for the test runtime
 
@@ -168,6 +171,42 @@ def test_invalid_request_is_rejected_before_any_solve(planner):
     result = planner.solve(example("6_1_ftl_deviation.yaml", "initial_controls=[0.5, 3.6, 3.8, 4, 0.6, 0.5]").problem)
     assert result.status == PlanStatus.INVALID_REQUEST and "length bounds" in result.message
     assert planner.build_count == builds and result.iterations == 0
+
+
+@pytest.mark.parametrize("changes, words", [
+    (dict(orientation_mode=7), "orientation_mode: 7 is not one of 0 (NONE), 1 (TANGENT), 2 (FULL)"),
+    (dict(volume_measure=9), "volume_measure: 9 is not one of 0 (FTL_DEVIATION), 1 (SWEPT_AREA)"),
+    (dict(volume_measure="swept"), "volume_measure: 'swept' is not one of"),
+    (dict(length_unit="decimetre"), "length_unit: not a number"),
+    (dict(length_unit=[0.1, 0.2]), "length_unit: not a number"),
+    (dict(weights={"lambda0": 1.0}), "weights: expected a Weights"),
+])
+def test_solve_returns_invalid_request_and_never_raises(planner, changes, words):
+    problem = dataclasses.replace(example("6_1_ftl_deviation.yaml").problem, request_id="r7", **changes)
+    result = planner.solve(problem)
+    assert result.status == PlanStatus.INVALID_REQUEST and words in result.message, result.message
+    assert result.request_id == "r7"
+    assert result.length_unit == (0.1 if "length_unit" not in changes else 1.0)   # 1 if unusable
+
+
+def test_warm_start_of_another_size_is_an_invalid_request(planner):
+    """Same key (m, measure) but another NLP size (a planner of another robot): rejected, not
+    handed to IPOPT."""
+    problem = example("6_1_ftl_deviation.yaml").problem
+    key = planner.built_nlp(problem).key
+    foreign = PlanResult(PlanStatus.SUCCEEDED, "", solver_state=SolverState(key, np.zeros(7), np.zeros(7),
+                                                                             np.zeros(3)))
+    result = planner.solve(problem, warm_start=foreign)
+    assert result.status == PlanStatus.INVALID_REQUEST and "warm_start" in result.message
+
+
+def test_opposite_consecutive_path_tangents_are_an_invalid_request():
+    """n_path = +e3 then -e3 interpolates through 0 at the time node t = 1/2 (m = 2)."""
+    base = example("6_2_straight_line.yaml").problem
+    problem = dataclasses.replace(base, path_tangents=np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]))
+    result = Planner(planner_robot(), intervals=2).solve(problem)
+    assert result.status == PlanStatus.INVALID_REQUEST
+    assert "path_tangents" in result.message and "opposite" in result.message
 
 
 def tip_angles(result, direction):

@@ -15,9 +15,14 @@ raises for a bad request: it returns status INVALID_REQUEST with the reason. The
 a :class:`SolveProgress` after every IPOPT iteration; returning True (or PlanStatus.CANCELLED)
 stops the solve with CANCELLED, returning PlanStatus.PREEMPTED stops it with PREEMPTED.
 
-One NLP (and its two IPOPT instances, cold and warm start) is built per J2 measure; all other
-request data, the FTL reference y_FTL of (13) included, are NLP parameters or bounds
-(:meth:`Planner.nlp_arguments`).
+One NLP (and its two IPOPT instances, cold and warm start) is built per J2 measure (m is fixed
+per Planner); all other request data, the FTL reference y_FTL of (13) included, are NLP parameters
+or bounds (:meth:`Planner.nlp_arguments`).
+
+Threads: ``solve`` is not re-entrant. A solve keeps per-request state (callback, bounds, deadline,
+stop status) on the shared built NLP's iteration monitor, and CasADi solver instances are not
+thread-safe, so one Planner must not run two solves at once (planner_node solves on one worker
+thread); use one Planner per thread for parallel solves.
 
 Time limit: IPOPT's own ``max_wall_time`` is fixed when the solver is built, so the per-request
 limit is checked in IPOPT's intermediate callback (the same per-iteration granularity as
@@ -41,7 +46,8 @@ from ctcr_planner.model.equations import directors
 
 from .grid import resample_directions, resample_in_time, time_nodes
 from .nlp import TranscribedOcp
-from .problem import InvalidProblem, OrientationMode, PlanProblem, VolumeMeasure, validate_problem
+from .problem import (InvalidProblem, OrientationMode, PlanProblem, VolumeMeasure, check_intervals,
+                      validate_problem)
 from .result import PlanResult, PlanStatus, SolveProgress, SolverState
 
 # IPOPT settings, chosen by measurement on the section 6 examples (bench/ocp.py, closing note).
@@ -165,14 +171,12 @@ class Planner:
     """
 
     def __init__(self, robot: Robot, intervals: int = 10, options: PlannerOptions | None = None):
-        if isinstance(intervals, bool) or not isinstance(intervals, (int, np.integer)) or intervals < 1:
-            raise ValueError(f"intervals (m) must be an integer >= 1, got {intervals!r}")
         self.robot = robot
-        self.intervals = int(intervals)
+        self.intervals = check_intervals(intervals)   # InvalidProblem, a ValueError
         self.options = options or PlannerOptions()
         self.model = KinematicsModel(robot, intervals_per_segment=self.options.intervals_per_segment,
                                      substeps=self.options.substeps)
-        self._built: dict[tuple, _BuiltNlp] = {}
+        self._built: dict[VolumeMeasure, _BuiltNlp] = {}
         self.build_count = 0
         Xs, ys = ca.SX.sym("X", self.model.nx, self.model.n_nodes), ca.SX.sym("y", 2 * robot.n_tubes)
         self._backbone_positions = ca.Function(
@@ -182,7 +186,10 @@ class Planner:
 
     def solve(self, problem: PlanProblem, warm_start: PlanResult | None = None, callback=None,
               time_limit: float | None = None) -> PlanResult:
-        """Solve one request; see the module docstring for statuses, callback and warm start."""
+        """Solve one request; see the module docstring for statuses, callback and warm start.
+
+        Never raises for a bad request (status INVALID_REQUEST with the reason). Not re-entrant:
+        one solve at a time per Planner (module docstring, Threads)."""
         start = time.perf_counter()
         try:
             problem = validate_problem(problem, self.robot, self.intervals)
@@ -191,21 +198,21 @@ class Planner:
             built = self.built_nlp(problem)
             state = self._warm_state(warm_start, built)
         except InvalidProblem as exc:
-            return PlanResult(PlanStatus.INVALID_REQUEST, str(exc), request_id=str(problem.request_id),
-                              length_unit=float(getattr(problem, "length_unit", 1.0) or 1.0))
+            return _rejected(problem, exc)
         result = self._run(built, problem, initial, state, callback, limit)
         result.message += f" (total {time.perf_counter() - start:.3f} s incl. verification)"
         return result
 
     def built_nlp(self, problem: PlanProblem) -> _BuiltNlp:
-        """The built NLP for the problem's structure, (m, J2 measure): built on first use, then
-        cached; targets, paths, weights, initial controls and y_FTL do not enter the key."""
+        """The built NLP for the problem's J2 measure (m is the Planner's): built on first use,
+        then cached; targets, paths, weights, initial controls and y_FTL do not enter the key.
+        Its ``key`` (m, J2 measure) identifies it for warm starts."""
         measure = VolumeMeasure(problem.volume_measure)
-        key = (self.intervals, measure)
-        if key not in self._built:
-            self._built[key] = _BuiltNlp(self.model, self.intervals, measure, self.options, key)
+        if measure not in self._built:
+            self._built[measure] = _BuiltNlp(self.model, self.intervals, measure, self.options,
+                                             (self.intervals, measure))
             self.build_count += 1
-        return self._built[key]
+        return self._built[measure]
 
     def nlp_arguments(self, problem: PlanProblem) -> dict:
         """Numeric arguments p, lbx, ubx, lbg, ubg of ``built_nlp(problem)`` for a request, as a
@@ -222,7 +229,7 @@ class Planner:
             limit = float(limit)
         except (TypeError, ValueError) as exc:
             raise InvalidProblem(f"time_limit must be a number of seconds, got {time_limit!r}") from exc
-        if not limit > 0 or np.isnan(limit):
+        if not limit > 0:   # NaN included
             raise InvalidProblem(f"time_limit must be > 0 s, got {limit}")
         return limit
 
@@ -245,9 +252,9 @@ class Planner:
         state = getattr(warm_start, "solver_state", None)
         if state is None:
             raise InvalidProblem("warm_start: the given result carries no solver state")
-        if state.key != built.key:
+        if state.key != built.key or np.size(state.w) != built.ocp.variables.size:
             raise InvalidProblem(f"warm_start: result of another NLP (m, J2 measure) = {state.key}, "
-                                 f"this request needs {built.key}")
+                                 f"this request needs {built.key} (of this planner's robot)")
         return state
 
     def _arguments(self, built: _BuiltNlp, problem: PlanProblem) -> dict:
@@ -388,6 +395,21 @@ class Planner:
                     f"forward-kinematics equilibrium (tolerance {self.options.verification_tolerance:g} m)")
             backbones.append(backbone)
         return backbones
+
+
+def _rejected(problem, exc: InvalidProblem) -> PlanResult:
+    """The INVALID_REQUEST result; must not raise whatever the (invalid) problem holds."""
+    try:
+        unit = float(getattr(problem, "length_unit", 1.0))
+    except (TypeError, ValueError):
+        unit = 1.0
+    if not (np.isfinite(unit) and unit > 0):
+        unit = 1.0
+    try:
+        request_id = str(getattr(problem, "request_id", ""))
+    except Exception:   # noqa: BLE001 - a request id whose __str__ fails: report without it
+        request_id = ""
+    return PlanResult(PlanStatus.INVALID_REQUEST, str(exc), request_id=request_id, length_unit=unit)
 
 
 def _angle(a, b) -> float:

@@ -18,6 +18,8 @@ import numpy as np
 
 from ctcr_planner.model.ftl import check_follow_the_leader
 
+from .grid import resample_directions
+
 UNIT_VECTOR_TOLERANCE = 1e-6
 
 
@@ -49,10 +51,6 @@ class Weights:
     lambda2: float = 0.0
     lambda3: float = 0.0
     orientation: float = 0.0   # the paper's lambda: orientation versus position in M1 and J1
-
-    def as_array(self) -> np.ndarray:
-        return np.array([self.lambda0, self.lambda1, self.lambda2, self.lambda3, self.orientation],
-                        float)
 
 
 @dataclass
@@ -143,18 +141,36 @@ def check_controls(name: str, robot, controls) -> np.ndarray:
     return y
 
 
+def check_intervals(intervals) -> int:
+    """m, the number of pseudo-time intervals: an integer >= 1 (raises :class:`InvalidProblem`)."""
+    if isinstance(intervals, bool) or not isinstance(intervals, (int, np.integer)) or intervals < 1:
+        raise InvalidProblem(f"m (number of time intervals) must be an integer >= 1, got {intervals!r}")
+    return int(intervals)
+
+
+def _enum(name: str, kind: type[enum.IntEnum], value) -> enum.IntEnum:
+    try:
+        return kind(value)
+    except (TypeError, ValueError) as exc:
+        choices = ", ".join(f"{member.value} ({member.name})" for member in kind)
+        raise InvalidProblem(f"{name}: {value!r} is not one of {choices}") from exc
+
+
 def validate_problem(problem: PlanProblem, robot, intervals: int) -> PlanProblem:
     """Check every field of ``problem`` for ``robot`` and ``intervals`` = m time intervals.
 
     Returns a copy with arrays normalised to float numpy arrays; raises :class:`InvalidProblem`.
     """
-    if isinstance(intervals, bool) or not isinstance(intervals, (int, np.integer)) or intervals < 1:
-        raise InvalidProblem(f"m (number of time intervals) must be an integer >= 1, got {intervals!r}")
+    intervals = check_intervals(intervals)
+    if not isinstance(problem, PlanProblem):
+        raise InvalidProblem(f"expected a PlanProblem, got {type(problem).__name__}")
     w = problem.weights
+    if not isinstance(w, Weights):
+        raise InvalidProblem(f"weights: expected a Weights, got {type(w).__name__}")
     weights = Weights(*(_scalar(f"weights.{name}", getattr(w, name))
                         for name in ("lambda0", "lambda1", "lambda2", "lambda3", "orientation")))
-    mode = OrientationMode(problem.orientation_mode)
-    measure = VolumeMeasure(problem.volume_measure)
+    mode = _enum("orientation_mode", OrientationMode, problem.orientation_mode)
+    measure = _enum("volume_measure", VolumeMeasure, problem.volume_measure)
     checked = dict(
         initial_controls=check_controls("initial_controls", robot, problem.initial_controls),
         target_position=_vector("target_position", problem.target_position, 3),
@@ -172,6 +188,10 @@ def validate_problem(problem: PlanProblem, robot, intervals: int) -> PlanProblem
             checked[name] = _vector(name, getattr(problem, name), 3, rows=True)
     if checked.get("path_tangents") is not None:
         _unit_rows("path_tangents", checked["path_tangents"])
+        try:   # n_path at the time nodes, as the NLP parameters take it (Planner._parameters)
+            resample_directions(checked["path_tangents"], intervals)
+        except ValueError as exc:
+            raise InvalidProblem(f"path_tangents: {exc}") from exc
     if checked.get("path_tangents") is not None and checked.get("path_positions") is None:
         raise InvalidProblem("path_tangents need path_positions (J1, eq. 12, tracks both)")
     if weights.lambda1 > 0 and checked.get("path_positions") is None:
