@@ -251,14 +251,13 @@ class Child:
 
 
 def stop_children(children: list[Child], timeout: float, console: Console,
-                  hurry=lambda: False, hurry_timeout: float = 0.0,
-                  signum: int = signal.SIGINT) -> None:
+                  hurry=lambda: False, hurry_timeout: float = 0.0) -> None:
     """SIGINT to every child's process group, wait up to ``timeout`` s (at most ``hurry_timeout``
     more once ``hurry()`` turns true: a second Ctrl-C), then SIGKILL whatever is left of the
     groups, and reap."""
     live = [c for c in children if c.alive_members()]
     for child in live:
-        child.signal_group(signum)
+        child.signal_group(signal.SIGINT)
     start = time.monotonic()
     deadline = start + timeout
     hurried = False
@@ -319,17 +318,39 @@ def resolve_example(name: str) -> Path:
     raise DemoError(f"example {name!r} not found (a file, or one of {shipped} in {directory})")
 
 
-def example_overrides(path: Path, args) -> list[str]:
-    """``key=value`` overrides for :func:`ctcr_planner.ocp.examples.load_example` from the options."""
+def example_overrides(args, length_unit: float | None = None) -> list[str]:
+    """``key=value`` overrides for :func:`ctcr_planner.ocp.examples.load_example` from the options;
+    ``--target`` (SI) needs the example's ``length_unit`` (its lengths are in that unit)."""
     overrides = list(args.overrides)
     if args.target is not None:
-        data = yaml.safe_load(path.read_text()) or {}
-        unit = float(data.get("length_unit", 1.0))   # example lengths are in its length_unit
-        overrides.append("target_position=[" + ", ".join(repr(c / unit) for c in args.target) + "]")
+        if length_unit is None:
+            raise ValueError("--target needs the example's length_unit")
+        overrides.append("target_position=["
+                         + ", ".join(repr(c / length_unit) for c in args.target) + "]")
     intervals = args.intervals if args.intervals is not None else (SHORT_INTERVALS if args.short else None)
     if intervals is not None:
         overrides.append(f"intervals={int(intervals)}")
     return overrides
+
+
+def load_demo_example(path: Path, args):
+    """The example of ``path`` with the options applied (``--set`` included, so a
+    ``length_unit=`` override is the unit ``--target`` is converted to)."""
+    from ctcr_planner.ocp.examples import load_example
+
+    example = load_example(path, example_overrides(args) if args.target is None else list(args.overrides))
+    if args.target is not None:   # again, with the target in the loaded example's length unit
+        example = load_example(path, example_overrides(args, example.problem.length_unit))
+    return example
+
+
+def plan_status(code: int):
+    """The ctcr_planner.ocp PlanStatus of a PlanResult message's status (None if unknown)."""
+    from ctcr_planner.ocp import PlanStatus
+    try:
+        return PlanStatus(code)
+    except ValueError:
+        return None
 
 
 # ---- message helpers -------------------------------------------------------------------------------
@@ -347,10 +368,6 @@ def message_to_dict(msg):
     if isinstance(msg, float) and not math.isfinite(msg):
         return None
     return msg
-
-
-def stamp_seconds(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
 
 
 def same_stamp(a, b) -> bool:
@@ -443,12 +460,11 @@ class Demo:
 
     def _run(self) -> int:
         args = self.args
-        from ctcr_planner.ocp.examples import load_example
         from ctcr_planner.ocp.problem import InvalidProblem
 
         example_path = resolve_example(args.example)
         try:
-            example = load_example(example_path, example_overrides(example_path, args))
+            example = load_demo_example(example_path, args)
         except Exception as exc:   # noqa: BLE001 - any bad file content is the user's input error
             detail = str(exc) if isinstance(exc, InvalidProblem) else f"{type(exc).__name__}: {exc}"
             raise DemoError(f"cannot load example {example_path}: {detail}") from exc
@@ -501,22 +517,19 @@ class Demo:
         self.request_publisher.publish(request)
         result = self._wait_for_result(request.request_id, t_sent)
         time_to_result = time.monotonic() - t_sent
-        from ctcr_planner.msg import PlanResult as PlanResultMsg
-        names = {getattr(PlanResultMsg, n): n.removeprefix("STATUS_")
-                 for n in dir(PlanResultMsg) if n.startswith("STATUS_")}
-        status_name = names.get(result.status, str(result.status))
+        status = plan_status(result.status)
+        status_name = status.name if status is not None else str(result.status)
         self.console.say(f"plan result: {status_name} after {result.iterations} iterations, "
                          f"{result.solve_time:.3g} s ({result.message})")
         execution_time = None
-        has_plan = result.status in (PlanResultMsg.STATUS_SUCCEEDED, PlanResultMsg.STATUS_UNREACHABLE)
-        if has_plan:
+        if status is not None and status.has_plan:
             self.console.say(f"executing the plan on the simulated robot ({duration:g} s)")
             execution_time = self._wait_for_execution(duration)
             self.sleep(0.5)   # let the recorder take the last messages off the wire
             self.executed = True
         self._write_results(result, status_name, execution_time, time_to_result, example, domain)
         self._print_summary(result, status_name, execution_time, time_to_result, example)
-        if result.status != PlanResultMsg.STATUS_SUCCEEDED:
+        if status is None or status.name != "SUCCEEDED":
             raise DemoError(f"the plan failed: status {status_name}: {result.message}")
         return 0
 
@@ -552,15 +565,14 @@ class Demo:
         from ctcr_planner.ros2_run import ros2_run_executable
         try:
             launcher = ros2_run_executable(PACKAGE, exe)
-        except (LookupError, Exception) as exc:   # PackageNotFoundError, LookupError
+        except (LookupError, OSError) as exc:   # PackageNotFoundError is a LookupError too
             raise DemoError(f"ros2 run {PACKAGE} {exe}: {exc} (set up with scripts/env.sh)") from exc
         node_name = NODE_NAMES[exe]
         params_file = self.run_dir / f"{exe}.params.yaml"
         params_file.write_text(yaml.safe_dump({"/**": {"ros__parameters": parameters}},
                                               sort_keys=False))
-        argv = [str(launcher), "--ros-args", "--params-file", str(params_file)]
-        if node_name:
-            argv += ["-r", f"__node:={node_name}"]
+        argv = [str(launcher), "--ros-args", "--params-file", str(params_file),
+                "-r", f"__node:={node_name}"]
         child = Child(exe, argv, self.run_dir / "logs" / f"{exe}.log")
         self.children.append(child)
         child.start(env)
@@ -743,6 +755,7 @@ class Demo:
         """Follow execution_status of our trajectory until SUCCEEDED; returns the execution time
         [s] between its first EXECUTING and its SUCCEEDED status (the simulator's stamps)."""
         from ctcr_planner.msg import ExecutionStatus
+        from ctcr_planner.nodes.plan_messages import stamp_seconds
 
         obs = self.observed
         deadline = time.monotonic() + duration * 3 + 30.0

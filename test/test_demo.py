@@ -392,6 +392,33 @@ def test_test_domains_are_disjoint_between_workers_and_kinds():
     assert process_domain({"CTCR_TEST_DOMAIN_ID": "7", "PYTEST_XDIST_WORKER": "gw3"}) == 7
 
 
+def test_target_is_converted_with_the_loaded_length_unit():
+    """--target is SI; it is written in the example's length unit, the one after --set
+    (length_unit=1 here: the old re-read of the YAML file used its 0.1)."""
+    import argparse
+
+    from ctcr_planner.demo import load_demo_example, resolve_example
+
+    target = [-0.03, 0.01, 0.09]
+    for overrides, unit in (([], 0.1), (["length_unit=1.0", "initial_controls=[0.5, 3.64, 3.84, "
+                                          "0.04, 0.06, 0.05]"], 1.0)):
+        args = argparse.Namespace(overrides=overrides, target=target, intervals=None, short=True)
+        example = load_demo_example(resolve_example("6_1_ftl_deviation"), args)
+        assert example.problem.length_unit == unit and example.intervals == 4
+        np.testing.assert_allclose(example.problem.target_position, target, rtol=1e-12)
+
+
+def test_status_names_and_plans_come_from_ocp_plan_status():
+    from ctcr_planner.demo import plan_status
+    from ctcr_planner.msg import PlanResult as PlanResultMsg
+    from ctcr_planner.ocp import PlanStatus
+
+    assert plan_status(PlanResultMsg.STATUS_UNREACHABLE) is PlanStatus.UNREACHABLE
+    assert plan_status(PlanResultMsg.STATUS_UNREACHABLE).has_plan
+    assert not plan_status(PlanResultMsg.STATUS_TIME_LIMIT).has_plan
+    assert plan_status(99) is None
+
+
 # ---- the request the demo sends ----------------------------------------------------------------------
 
 @pytest.mark.parametrize("name", ["6_1_ftl_deviation", "6_1_swept_area", "6_2_straight_line",

@@ -1,8 +1,9 @@
 """Figures from a bag, after the paper's: the backbone evolution (Fig. 2a), the controls y(t)
 (Fig. 2b) and the tip tangent angle to its target over pseudo-time (Fig. 3b). matplotlib, Agg.
 
-The plan shown is the last ``plan_result`` with control points; its ``plan_request`` (same
-request_id) gives the tangent target. The backbone figure uses the ``planned_backbone`` markers
+The plan shown is the last ``plan_result`` with a plan (SUCCEEDED or UNREACHABLE: not a
+TIME_LIMIT iterate, whose controls would sit next to an earlier plan's markers); its
+``plan_request`` (same request_id) gives the tangent target. The backbone figure uses the ``planned_backbone`` markers
 (doc/ARCHITECTURE.md conventions); the tangent angle needs the tip tangent at every time node,
 computed with the model's forward kinematics from the planned controls.
 """
@@ -18,7 +19,6 @@ from .reader import Bag, BagError
 
 PLAN_RESULT, PLAN_REQUEST = "/plan_result", "/plan_request"
 PLANNED_BACKBONE, TARGET_POSE = "/planned_backbone", "/target_pose"
-ORIENTATION_TANGENT, ORIENTATION_FULL = 1, 2   # PlanRequest.ORIENTATION_*
 DPI = 200
 
 
@@ -33,14 +33,19 @@ class PlanData:
 
 
 def load_plan(bag: Bag) -> PlanData:
-    """The last plan of the bag with its request, backbone markers and target pose."""
+    """The last plan of the bag (a result with a plan) with its request, backbone markers and
+    target pose."""
+    from ctcr_planner.ocp import PlanStatus
+
+    with_plan = {int(status) for status in PlanStatus if status.has_plan}
     data = PlanData()
     requests = {}
     topics = [t for t in (PLAN_RESULT, PLAN_REQUEST, PLANNED_BACKBONE, TARGET_POSE)
               if t in bag.topics]
     for raw, msg in bag.decoded(topics):
-        if raw.topic == PLAN_RESULT and len(msg.points) > 0:
-            data.result = msg
+        if raw.topic == PLAN_RESULT:
+            if msg.status in with_plan and len(msg.points) > 0:
+                data.result = msg
         elif raw.topic == PLAN_REQUEST:
             requests[msg.request_id] = msg
             data.request = msg
@@ -66,25 +71,23 @@ def controls(result) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return t, lengths, rotations
 
 
-def quaternion_z_axis(q) -> np.ndarray:
-    """Third column of the rotation matrix of a geometry_msgs Quaternion (x, y, z, w)."""
-    x, y, z, w = q.x, q.y, q.z, q.w
-    return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
-
-
 def tangent_target(data: PlanData) -> np.ndarray | None:
     """The unit target tangent n_tar of the plan, or None when there is no tangent target."""
+    from ctcr_planner.nodes.plan_messages import rotation_z_axis
+    from ctcr_planner.ocp import OrientationMode
+
     request = data.request
-    if request is not None and request.orientation_mode == ORIENTATION_TANGENT:
+    if request is not None and request.orientation_mode == OrientationMode.TANGENT:
         n = request.target_tangent
         vector = np.array([n.x, n.y, n.z])
-    elif request is not None and request.orientation_mode == ORIENTATION_FULL:
-        vector = quaternion_z_axis(request.target_orientation)
+    elif request is not None and request.orientation_mode == OrientationMode.FULL:
+        q = request.target_orientation
+        vector = rotation_z_axis(q.x, q.y, q.z, q.w)
     elif request is None and data.target_pose is not None:
         q = data.target_pose.pose.orientation
         if q.x == q.y == q.z == q.w == 0.0:
             return None
-        vector = quaternion_z_axis(q)
+        vector = rotation_z_axis(q.x, q.y, q.z, q.w)
     else:
         return None
     norm = np.linalg.norm(vector)
@@ -227,7 +230,7 @@ def plot_bag(bag_path, out_dir, robot_file, recover: bool = False) -> list[Path]
         raise BagError(f"{bag_path}: the bag holds no messages")
     data = load_plan(bag)
     if data.result is None and data.backbone is None:
-        raise BagError(f"{bag_path}: no {PLAN_RESULT} with control points and no "
+        raise BagError(f"{bag_path}: no {PLAN_RESULT} with a plan and no "
                        f"{PLANNED_BACKBONE} to plot")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -34,10 +34,15 @@ def quaternion_array(name: str, q: Quaternion) -> np.ndarray:
     return array / norm
 
 
-def z_axis(name: str, q: Quaternion) -> np.ndarray:
-    """The z axis of the frame rotated by q (a tip tangent d3 target)."""
-    x, y, z, w = quaternion_array(name, q)
+def rotation_z_axis(x: float, y: float, z: float, w: float) -> np.ndarray:
+    """Third column of the rotation matrix of the unit quaternion (x, y, z, w) (unchecked)."""
     return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+
+
+def z_axis(name: str, q: Quaternion) -> np.ndarray:
+    """The z axis of the frame rotated by q (a tip tangent d3 target); InvalidProblem unless q is
+    a finite unit quaternion."""
+    return rotation_z_axis(*quaternion_array(name, q))
 
 
 def position_array(point) -> np.ndarray:
