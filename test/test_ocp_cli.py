@@ -51,6 +51,23 @@ def test_plan_names_the_shipped_examples_for_an_unknown_one(tmp_path):
     assert "6_3_reorient" in done.stderr
 
 
+@pytest.mark.parametrize("content, overrides, words", [
+    (None, ["initial_controls=[0.5,3.64,3.84,-0.4,0.6,0.5]"], "initial_controls: negative segment lengths"),
+    ("robot: [../robots/table1.yaml\n", [], "not valid YAML"),
+    ("- just\n- a list\n", [], "expected a YAML mapping"),
+    (None, ["lambda0=[1"], "--set lambda0: not a YAML value"),
+])
+def test_plan_reports_a_bad_example_in_one_line_without_traceback(tmp_path, content, overrides, words):
+    example = EXAMPLE
+    if content is not None:
+        example = tmp_path / "bad.yaml"
+        example.write_text(content)
+    done = run("plan", str(example), *(a for o in overrides for a in ("--set", o)))
+    assert done.returncode != 0
+    assert "Traceback" not in done.stderr, done.stderr
+    assert words in done.stderr and done.stderr.count("\n") == 1, done.stderr
+
+
 def test_paper_tables_prints_both_tables_next_to_the_paper():
     done = run("paper-tables")
     assert done.returncode == 0, done.stderr

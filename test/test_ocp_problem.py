@@ -95,3 +95,16 @@ def test_ftl_deviation_of_a_parallel_offset_is_offset_times_length():
 def test_rate_regularisation_scales_lengths_by_the_unit():
     rates = np.array([[0.1], [0.0], [0.0], [1.0], [0.0], [0.0]])   # 0.1 m and 1 rad per unit time
     assert float(obj.rate_regularisation(rates, 3, 1, 0.1)) == pytest.approx(1.0 + 1.0)
+
+
+def test_load_example_builds_the_kinematics_model_once_per_robot(monkeypatch):
+    from ctcr_planner.ocp import examples
+
+    examples.load_example("config/examples/6_3_reorient.yaml")
+
+    def no_new_model(*args, **kwargs):
+        raise AssertionError("load_example built another KinematicsModel for the same robot")
+
+    monkeypatch.setattr(examples, "KinematicsModel", no_new_model)
+    again = examples.load_example("config/examples/6_1_ftl_deviation.yaml", ["lambda2=50"])
+    assert again.problem.weights.lambda2 == 50

@@ -82,7 +82,7 @@ def paper_table_rows(file_name: str):
     planner = Planner(base.robot, base.intervals)
     rows, previous = [], None
     for lambda2, paper_J2, paper_J in base.data["paper_table"]["rows"]:
-        example = load_example(path, [f"lambda2={lambda2}"])
+        example = load_example(path, [f"lambda2={lambda2}"], model=planner.model)
         result = planner.solve(example.problem, warm_start=previous)
         if not result.status.has_plan:
             result = planner.solve(example.problem)

@@ -32,6 +32,7 @@ lambda0..lambda3 and lambda address ``weights``.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -39,7 +40,7 @@ import numpy as np
 import yaml
 
 from ctcr_planner.config import examples_dir
-from ctcr_planner.model import KinematicsModel, Robot, load_robot
+from ctcr_planner.model import KinematicsError, KinematicsModel, Robot, load_robot
 
 from .problem import InvalidProblem, OrientationMode, PlanProblem, VolumeMeasure, Weights
 
@@ -66,7 +67,10 @@ def apply_overrides(data: dict, overrides) -> dict:
         key, sep, text = item.partition("=")
         if not sep or not key.strip():
             raise InvalidProblem(f"--set expects key=value, got {item!r}")
-        value = yaml.safe_load(text)
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise InvalidProblem(f"--set {key.strip()}: not a YAML value ({_one_line(exc)})") from exc
         if key.strip() in WEIGHT_KEYS:
             data["weights"][key.strip()] = value
         else:
@@ -91,20 +95,31 @@ def load_example(path, overrides=(), model: KinematicsModel | None = None) -> Ex
     """Read an example file and build its SI :class:`PlanProblem`.
 
     ``initial_tip`` / ``initial_tangent`` are resolved with the forward kinematics of the initial
-    controls (``model``, default: the planner's default discretisation of the file's robot).
+    controls (``model``, default: the planner's default discretisation of the file's robot, built
+    once per robot; pass ``Planner.model`` where a planner exists). A file that is not YAML or
+    initial controls without an equilibrium raise :class:`InvalidProblem`.
     """
     path = Path(path)
-    data = apply_overrides(yaml.safe_load(path.read_text()), overrides)
-    robot = load_robot((path.parent / data["robot"]).resolve())
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise InvalidProblem(f"{path.name}: not valid YAML ({_one_line(exc)})") from exc
+    if not isinstance(data, dict):
+        raise InvalidProblem(f"{path.name}: expected a YAML mapping of keys, got {type(data).__name__}")
+    data = apply_overrides(data, overrides)
+    try:
+        robot = load_robot((path.parent / data["robot"]).resolve())
+    except yaml.YAMLError as exc:
+        raise InvalidProblem(f"{path.name}: robot {data['robot']}: not valid YAML ({_one_line(exc)})") from exc
     unit = float(data.get("length_unit", 1.0))
     n = robot.n_tubes
     initial = _controls(data, "initial_controls", n, unit)
     if model is None:
-        from .planner import PlannerOptions   # the planner's discretisation, for initial_tip
-        options = PlannerOptions()
-        model = KinematicsModel(robot, intervals_per_segment=options.intervals_per_segment,
-                                substeps=options.substeps)
-    start = model.solve(initial)
+        model = _default_model(robot)
+    try:
+        start = model.solve(initial)
+    except KinematicsError as exc:
+        raise InvalidProblem(f"initial_controls: {exc}") from exc
     references = {"initial_tip": start.tip_position, "initial_tangent": start.tip_tangent}
     target = _point(data.get("target_position", "initial_tip"), unit, references)
     references["target"] = target
@@ -132,6 +147,20 @@ def load_example(path, overrides=(), model: KinematicsModel | None = None) -> Ex
         position_tolerance=float(data.get("position_tolerance", 1e-3 / unit)) * unit,
         request_id=path.stem)
     return Example(path.stem, robot, int(data.get("intervals", 10)), problem, data)
+
+
+@functools.lru_cache(maxsize=8)
+def _default_model(robot: Robot) -> KinematicsModel:
+    """The planner's default discretisation of ``robot`` (for initial_tip), built once per robot
+    (Robot is frozen, so equal robot files share a model; KinematicsModel.solve keeps no state)."""
+    from .planner import PlannerOptions
+    options = PlannerOptions()
+    return KinematicsModel(robot, intervals_per_segment=options.intervals_per_segment,
+                           substeps=options.substeps)
+
+
+def _one_line(exc: Exception) -> str:
+    return " ".join(str(exc).split())
 
 
 def _controls(data: dict, key: str, n: int, unit: float) -> np.ndarray:
