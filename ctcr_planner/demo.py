@@ -293,29 +293,14 @@ def stop_children(children: list[Child], timeout: float, console: Console,
 
 # ---- examples and requests -------------------------------------------------------------------------
 
-def shipped_examples_dir() -> Path:
-    """``share/ctcr_planner/config/examples`` of the installed package, else the source tree's."""
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        installed = Path(get_package_share_directory(PACKAGE)) / "config" / "examples"
-        if installed.is_dir():
-            return installed
-    except Exception:   # noqa: BLE001 - no index: fall back to the source tree
-        pass
-    return Path(__file__).resolve().parents[1] / "config" / "examples"
-
-
 def resolve_example(name: str) -> Path:
     """An example file from a path or the name of a shipped example (with or without .yaml)."""
-    path = Path(name).expanduser()
-    if path.is_file():
-        return path.resolve()
-    directory = shipped_examples_dir()
-    for candidate in (directory / name, directory / f"{name}.yaml"):
-        if candidate.is_file():
-            return candidate.resolve()
-    shipped = sorted(p.stem for p in directory.glob("*.yaml"))
-    raise DemoError(f"example {name!r} not found (a file, or one of {shipped} in {directory})")
+    from ctcr_planner.ocp.examples import find_example
+
+    try:
+        return find_example(name).resolve()
+    except FileNotFoundError as exc:
+        raise DemoError(f"example {name!r} not found: {exc}") from exc
 
 
 def example_overrides(args, length_unit: float | None = None) -> list[str]:

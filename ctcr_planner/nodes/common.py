@@ -13,7 +13,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import rclpy
-from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
@@ -22,6 +21,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
 from ctcr_planner.bag.spin import spin_until_stopped
+from ctcr_planner.config import config_dir
 
 PACKAGE = "ctcr_planner"
 DEFAULT_ROBOT_FILE = "robots/table1.yaml"
@@ -106,15 +106,12 @@ def wants_help(argv: Sequence[str]) -> bool:
 
 
 def resolve_robot_file(value: str) -> Path:
-    """A robot YAML path: absolute, relative to the working directory, or relative to the
-    installed ``share/ctcr_planner/config`` (found through the ament index)."""
+    """A robot YAML path: absolute, relative to the working directory, or relative to the shipped
+    configuration (:func:`ctcr_planner.config.config_dir`)."""
     path = Path(value).expanduser()
     if path.is_absolute() or path.exists():
         return path
-    try:
-        return Path(get_package_share_directory(PACKAGE)) / "config" / path
-    except PackageNotFoundError:
-        return path
+    return config_dir() / path
 
 
 def run_node(node_factory: Callable[[], Node], usage: str, args=None,
