@@ -18,8 +18,11 @@ f_node = lambda0 [k = m] M1 + w_k (lambda1 J1-integrand + lambda2 J2-inner (13))
 w_k) and f_interval = lambda2 swept area (15) + lambda3 (1/m) |v_k|^2 (J3).
 
 Derivatives: every node and interval quantity is one SX Function whose gradient, Jacobian and
-Lagrangian Hessian are generated symbolically once (CasADi AD, CSE'd) and mapped over the nodes
-and intervals; :class:`TranscribedOcp` assembles them into the NLP's block (tri)diagonal Jacobian
+Lagrangian Hessian are generated symbolically once (CasADi AD) and mapped over the nodes and
+intervals. The stage functions are CSE'd (``ca.cse``), their Hessians are not: CSE of a Hessian
+removes only 2-5 % of its instructions (198k -> 189k per node), does not change the solve times
+measurably, and cost 0.57 s of a 0.79 s build (FTL deviation) and 3.5 s of 4.0 s (swept area; bench/ocp.py).
+Then :class:`TranscribedOcp` assembles them into the NLP's block (tri)diagonal Jacobian
 and Hessian and hands them to ``nlpsol`` as ``grad_f``, ``jac_g`` and ``hess_lag``. The symbolic work is
 therefore independent of m (only the sparse MX assembly grows with m), and evaluation is one pass
 of SX code per block. bench/ocp.py compares this with CasADi's own MX AD (about 2x slower solves)
@@ -320,10 +323,10 @@ class TranscribedOcp:
         z = node.sx_in(0)
         f_node, g_node = node(*node.sx_in())[:2]
         node_hess = ca.Function("ocp_node_hess", node.sx_in() + [sigma, mu],
-                                [ca.cse(ca.hessian(sigma * f_node + ca.dot(mu, g_node), z)[0])])
+                                [ca.hessian(sigma * f_node + ca.dot(mu, g_node), z)[0]])
         u = ca.vertcat(*interval.sx_in()[:3])
         f_int = interval(*interval.sx_in())[0]
-        H_int = ca.cse(ca.hessian(sigma * f_int, u)[0])
+        H_int = ca.hessian(sigma * f_int, u)[0]
         parts = ca.Function("ocp_interval_hess", interval.sx_in() + [sigma],
                             [H_int[:nz, :nz], H_int[:nz, nz:2 * nz], H_int[nz:2 * nz, nz:2 * nz],
                              H_int[2 * nz:, 2 * nz:]])
