@@ -16,14 +16,30 @@ DEFAULT_ROBOT = Path("robots") / "table1.yaml"
 
 
 def config_dir() -> Path:
-    """``share/ctcr_planner/config`` of the installed package (ament index), else the source
-    tree's ``config/``."""
+    """``share/ctcr_planner/config`` of the installed package, else the source tree's ``config/``.
+
+    The installed package is looked up in the ament index (``AMENT_PREFIX_PATH``), then in the
+    prefix this module is installed in (``<prefix>/lib/pythonX.Y/site-packages/ctcr_planner``),
+    so that ``.venv/bin/ctcr-planner`` works from a shell that has not sourced the environment."""
+    for candidate in (_ament_index_config(), _own_prefix_config()):
+        if candidate is not None and candidate.is_dir():
+            return candidate
+    return SOURCE_CONFIG_DIR
+
+
+def _ament_index_config() -> Path | None:
     try:
         from ament_index_python.packages import get_package_share_directory
-        installed = Path(get_package_share_directory(PACKAGE)) / "config"
+        return Path(get_package_share_directory(PACKAGE)) / "config"
     except (ImportError, LookupError, OSError, ValueError):   # not installed / no ament index
-        return SOURCE_CONFIG_DIR
-    return installed if installed.is_dir() else SOURCE_CONFIG_DIR
+        return None
+
+
+def _own_prefix_config() -> Path | None:
+    package_dir = Path(__file__).absolute().parent
+    if package_dir.parent.name != "site-packages" or len(package_dir.parents) < 4:
+        return None                                            # a source tree
+    return package_dir.parents[3] / "share" / PACKAGE / "config"
 
 
 def examples_dir() -> Path:

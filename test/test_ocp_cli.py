@@ -34,12 +34,16 @@ def test_plan_rejects_an_invalid_override():
     assert result["status"] == "INVALID_REQUEST" and "lambda0" in result["message"]
 
 
-def test_installed_console_script_plans_a_shipped_example_by_name_outside_the_repository(tmp_path):
-    """The shipped examples come from the installed share/ctcr_planner/config (not site-packages)."""
+@pytest.mark.parametrize("sourced", [True, False], ids=["sourced", "unsourced-shell"])
+def test_installed_console_script_plans_a_shipped_example_by_name_outside_the_repository(tmp_path, sourced):
+    """The shipped examples come from the installed share/ctcr_planner/config (not site-packages),
+    found through the ament index, or, in a shell without AMENT_PREFIX_PATH, next to the package's
+    install prefix."""
     script = Path(sys.prefix) / "bin" / "ctcr-planner"
     assert script.is_file(), f"{script}: console script not installed (source scripts/env.sh)"
+    env = None if sourced else {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
     done = subprocess.run([str(script), "plan", "6_3_reorient", "--set", "intervals=2", "--json"],
-                          cwd=tmp_path, capture_output=True, text=True, timeout=240)
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=240)
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout)["status"] == "SUCCEEDED"
 
