@@ -3,8 +3,16 @@
 colcon (from PyPI, in the venv) types the package by package.xml (ament_cmake) and builds it through
 CMakeLists.txt; the install tree, once `install/setup.bash` is sourced, must import the interfaces
 and hold the `ros2 run` launchers.
+
+The workspace of each mode lives in the environment (``<venv>/colcon-test/<checkout>/<mode>``) and is built
+the way a developer rebuilds one: its ``build/`` is kept, so CMake redoes only what the sources
+changed (a first build takes 20-45 s, an unchanged rebuild about 1 s), while ``install/`` and
+``log/`` are removed first, so every file the test inspects was installed by this run. A lock
+keeps concurrent test runs out of each other's workspace.
 """
 
+import fcntl
+import hashlib
 import os
 import shutil
 import subprocess
@@ -43,7 +51,7 @@ def colcon_build(workspace: Path, *extra: str) -> subprocess.CompletedProcess:
     return subprocess.run(
         [colcon, "--log-base", str(workspace / "log"), "build", "--base-paths", str(REPO),
          "--build-base", str(workspace / "build"), "--install-base", str(workspace / "install"),
-         "--event-handlers", "console_direct-", *extra, "--cmake-args", "-DBUILD_TESTING=OFF"],
+         *extra, "--cmake-args", "-DBUILD_TESTING=OFF"],
         cwd=workspace, env=env, capture_output=True, text=True, timeout=300)
 
 
@@ -54,19 +62,33 @@ def run_in_sourced_install(workspace: Path, script: str) -> subprocess.Completed
                           capture_output=True, text=True, timeout=120)
 
 
+@pytest.fixture
+def workspace(request):
+    """The mode's persistent colcon workspace for this checkout (CMake caches name the source
+    directory), locked, with install/ and log/ removed."""
+    checkout = hashlib.sha256(str(REPO).encode()).hexdigest()[:12]
+    path = Path(sys.prefix) / "colcon-test" / checkout / request.node.callspec.id
+    path.mkdir(parents=True, exist_ok=True)
+    with open(path / ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        for stale in ("install", "log"):
+            shutil.rmtree(path / stale, ignore_errors=True)
+        yield path
+
+
 @pytest.mark.parametrize("mode", [[], ["--symlink-install"]], ids=["plain", "symlink-install"])
-def test_colcon_build_installs_importable_interfaces(tmp_path, mode):
-    build = colcon_build(tmp_path, *mode)
-    assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
-    install = tmp_path / "install" / "ctcr_planner"
+def test_colcon_build_installs_importable_interfaces(workspace, mode):
+    build = colcon_build(workspace, *mode)
+    assert build.returncode == 0, build.stdout[-4000:] + build.stderr[-2000:]
+    install = workspace / "install" / "ctcr_planner"
     for executable in ("planner_node", "sim_node", "recorder_node", "replay_node"):
         launcher = install / "lib" / "ctcr_planner" / executable
         assert os.access(launcher, os.X_OK), f"{launcher} is not executable"
-    checked = run_in_sourced_install(tmp_path, CHECK_INSTALL)
+    checked = run_in_sourced_install(workspace, CHECK_INSTALL)
     assert checked.returncode == 0, checked.stderr[-3000:]
     prefix, msg_file, share = checked.stdout.split()
     assert Path(prefix) == install
-    assert Path(msg_file).is_relative_to(tmp_path), msg_file
+    assert Path(msg_file).is_relative_to(workspace), msg_file
     assert (Path(share) / "package.xml").is_file()
     if mode:  # --symlink-install: the installed Python sources are links into the repository
         installed_init = next((install / "lib").glob("python3*/site-packages/ctcr_planner/__init__.py"))
