@@ -219,6 +219,7 @@ def test_plot_verb_writes_the_papers_figures_from_the_cycle_bag(cycle, tmp_path,
     for name in names:
         image = matplotlib.image.imread(tmp_path / name)
         assert image.shape[0] >= 600 and image.shape[1] >= 1000, name
-        colours = np.unique(image.reshape(-1, image.shape[2]), axis=0)
+        rgb = np.round(image[..., :3] * 255).astype(np.uint32)
+        colours = np.unique(rgb[..., 0] << 16 | rgb[..., 1] << 8 | rgb[..., 2])
         assert len(colours) > 50, name            # not a blank or single-colour canvas
         assert (image[..., :3] < 0.5).mean() > 0.005, name   # something is drawn
