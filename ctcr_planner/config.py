@@ -50,3 +50,9 @@ def examples_dir() -> Path:
 def default_robot_file() -> Path:
     """The shipped Table 1 robot, ``config/robots/table1.yaml``."""
     return config_dir() / DEFAULT_ROBOT
+
+
+def fastdds_discovery_profile() -> Path:
+    """The Fast DDS participant profile for nodes started together (``config/fastdds_discovery.xml``:
+    longer start-up announcements), for ``FASTRTPS_DEFAULT_PROFILES_FILE``."""
+    return config_dir() / "fastdds_discovery.xml"

@@ -61,6 +61,7 @@ CONTRACT_TOPICS = ("target_pose", "target_path", "plan_request", "plan_progress"
                    "execution_status")
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 PR_SET_PDEATHSIG = 1
+FASTDDS_PROFILES_VARIABLE = "FASTRTPS_DEFAULT_PROFILES_FILE"   # Fast DDS 2.x (Jazzy)
 
 DOMAIN_PROBE_TIME = 0.7   # [s] of discovery before a domain counts as free (localhost: < 0.1 s)
 DEFAULT_DURATION = 5.0
@@ -181,6 +182,20 @@ try:   # looked up here, not in the forked child (no dlopen between fork and exe
     _PRCTL = ctypes.CDLL(None, use_errno=True).prctl
 except (OSError, AttributeError):
     _PRCTL = None
+
+
+def localhost_discovery(env):
+    """Set ``env`` (a dict, or ``os.environ``) for nodes started together on one machine: discovery
+    on localhost only (Jazzy's ROS_AUTOMATIC_DISCOVERY_RANGE; the older ROS_LOCALHOST_ONLY and
+    static peers removed) and, unless the user chose one, the shipped Fast DDS profile
+    (``config/fastdds_discovery.xml``: they find each other in about 1 s, not 3 s). Returns env."""
+    from ctcr_planner.config import fastdds_discovery_profile
+
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    env.pop("ROS_STATIC_PEERS", None)
+    env.setdefault(FASTDDS_PROFILES_VARIABLE, str(fastdds_discovery_profile()))
+    return env
 
 
 def _set_parent_death_signal() -> None:
@@ -536,11 +551,8 @@ class Demo:
     def _child_env(domain: int) -> dict:
         """The nodes' environment: ours (the venv's LD_LIBRARY_PATH and bootstrap guard stay
         together, recipe pitfall 10) plus the private domain and unbuffered output."""
-        env = dict(os.environ)
+        env = localhost_discovery(dict(os.environ))
         env["ROS_DOMAIN_ID"] = str(domain)
-        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        env.pop("ROS_LOCALHOST_ONLY", None)
-        env.pop("ROS_STATIC_PEERS", None)
         env["PYTHONUNBUFFERED"] = "1"
         env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
         env.setdefault("MPLBACKEND", "Agg")
@@ -589,8 +601,7 @@ class Demo:
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
 
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"   # read by rclpy.init
-        os.environ.pop("ROS_LOCALHOST_ONLY", None)
+        localhost_discovery(os.environ)   # read by rclpy.init
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain,
                    signal_handler_options=SignalHandlerOptions.NO, args=[])

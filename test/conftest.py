@@ -25,6 +25,8 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 import rclpy  # noqa: E402
 from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor  # noqa: E402
 
+from ctcr_planner.demo import localhost_discovery  # noqa: E402
+
 
 class RosHarness:
     """One rclpy context, one executor, and the nodes of one test."""
@@ -155,8 +157,8 @@ def demo_domains() -> DemoDomains:
 
 @pytest.fixture
 def process_env(ros_domain):
-    """Environment for child processes: localhost discovery on the run's private domain."""
-    env = dict(os.environ)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    """Environment for child processes: localhost discovery on the run's private domain, with the
+    demo's Fast DDS start-up profile (nodes started together find each other in ~1 s, not 3 s)."""
+    env = localhost_discovery(dict(os.environ))
     env["ROS_DOMAIN_ID"] = str(ros_domain)
     return env

@@ -208,7 +208,8 @@ def test_short_run_succeeds_and_fills_the_run_folder(short_run):
         data = png.read_bytes()
         assert data.startswith(PNG_MAGIC) and len(data) > 10_000, png
     for node in ("sim_node", "planner_node", "recorder_node"):
-        assert (run_dir / "logs" / f"{node}.log").is_file()
+        log = (run_dir / "logs" / f"{node}.log").read_text()
+        assert "XMLPARSER" not in log, log     # Fast DDS read the shipped discovery profile
     assert any(line.startswith("solving  iteration") for line in demo.lines), demo.output
     assert any(line.startswith("executing [") and "100.0 %" in line for line in demo.lines)
     assert f"run folder          {run_dir}" in demo.output
@@ -406,6 +407,24 @@ def test_target_is_converted_with_the_loaded_length_unit():
         example = load_demo_example(resolve_example("6_1_ftl_deviation"), args)
         assert example.problem.length_unit == unit and example.intervals == 4
         np.testing.assert_allclose(example.problem.target_position, target, rtol=1e-12)
+
+
+def test_localhost_discovery_sets_the_range_and_the_shipped_profile_unless_one_is_chosen():
+    import xml.etree.ElementTree as ElementTree
+
+    from ctcr_planner.config import fastdds_discovery_profile
+    from ctcr_planner.demo import FASTDDS_PROFILES_VARIABLE, localhost_discovery
+
+    env = localhost_discovery({"ROS_LOCALHOST_ONLY": "1", "ROS_STATIC_PEERS": "10.0.0.1"})
+    assert env == {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+                   FASTDDS_PROFILES_VARIABLE: str(fastdds_discovery_profile())}
+    assert localhost_discovery({FASTDDS_PROFILES_VARIABLE: "/mine.xml"})[FASTDDS_PROFILES_VARIABLE] == "/mine.xml"
+    ns = {"dds": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    participant = ElementTree.parse(fastdds_discovery_profile()).getroot().find("dds:participant", ns)
+    assert participant.get("is_default_profile") == "true"
+    announcements = participant.find("dds:rtps/dds:builtin/dds:discovery_config/dds:initialAnnouncements", ns)
+    assert int(announcements.findtext("dds:count", namespaces=ns)) == 20
+    assert int(announcements.findtext("dds:period/dds:nanosec", namespaces=ns)) == 100_000_000
 
 
 def test_status_names_and_plans_come_from_ocp_plan_status():
