@@ -1,8 +1,15 @@
 #!/usr/bin/env bash
 # The README's test command: set up the environment if needed, then run the whole test suite.
-# Tests run on all cores (pytest-xdist -n auto). Extra arguments go to pytest (e.g. -k kinematics). Exit status is pytest's: non-zero when any
+# Extra arguments go to pytest (e.g. -k kinematics). Exit status is pytest's: non-zero when any
 # test fails, and also when no test ran (pytest's exit 5).
+#
+# Workers (pytest-xdist): one more than the CPUs, at most 25 (the test domains have 25 slots, one
+# per worker: test/conftest.py). About a third of the suite's wall time is spent waiting on child
+# processes and DDS discovery, so a 2-core machine runs 3 workers (measured: 50-61 s against
+# 58-70 s with 2). CTCR_TEST_WORKERS overrides the count.
 set -eo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
 cd "$CTCR_ROOT"
-exec python -m pytest -n auto "$@"
+workers="${CTCR_TEST_WORKERS:-$(( $(nproc) + 1 ))}"
+(( workers <= 25 )) || workers=25
+exec python -m pytest -n "$workers" --dist worksteal "$@"
