@@ -418,11 +418,13 @@ def test_localhost_discovery_sets_the_range_and_the_shipped_profile_unless_one_i
     env = localhost_discovery({"ROS_LOCALHOST_ONLY": "1", "ROS_STATIC_PEERS": "10.0.0.1"})
     assert env == {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
                    FASTDDS_PROFILES_VARIABLE: str(fastdds_discovery_profile())}
-    assert localhost_discovery({FASTDDS_PROFILES_VARIABLE: "/mine.xml"})[FASTDDS_PROFILES_VARIABLE] == "/mine.xml"
+    chosen = localhost_discovery({FASTDDS_PROFILES_VARIABLE: "/mine.xml"})
+    assert chosen[FASTDDS_PROFILES_VARIABLE] == "/mine.xml"
     ns = {"dds": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
     participant = ElementTree.parse(fastdds_discovery_profile()).getroot().find("dds:participant", ns)
     assert participant.get("is_default_profile") == "true"
-    announcements = participant.find("dds:rtps/dds:builtin/dds:discovery_config/dds:initialAnnouncements", ns)
+    announcements = participant.find(
+        "dds:rtps/dds:builtin/dds:discovery_config/dds:initialAnnouncements", ns)
     assert int(announcements.findtext("dds:count", namespaces=ns)) == 20
     assert int(announcements.findtext("dds:period/dds:nanosec", namespaces=ns)) == 100_000_000
 

@@ -1,9 +1,9 @@
 """planner_node and sim_node in one in-process executor (launch-free; issue 5's acceptance list).
 
-The planner runs with a small m and a short trajectory_duration, the simulator at a high rate, so
-that a plan-and-execute cycle takes a few seconds. Paper example 6.1 (lengths in m, note 10):
-y(0) = L (0.04, 0.06, 0.05), theta (0.5, 3.64, 3.84) (the simulator's default), r_tar =
-(-0.04, 0, 0.10) m.
+The planner runs with a small m and a short trajectory_duration, so that a plan-and-execute cycle
+takes about a second; the simulator's steps (SIM_RATE) land on the plan's time nodes. Paper
+example 6.1 (lengths in m, note 10): y(0) = L (0.04, 0.06, 0.05), theta (0.5, 3.64, 3.84) (the
+simulator's default), r_tar = (-0.04, 0, 0.10) m.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ TARGET_6_1 = np.array([-0.04, 0.0, 0.10])
 N_TUBES = 3
 INTERVALS = 5
 DURATION = 0.5          # s, trajectory_duration
-SIM_RATE = 500.0        # Hz
+SIM_RATE = 100.0        # Hz: 10 steps per interval (500 Hz cost 30 % more CPU, same results)
 INTEGRATION_TOLERANCE = 1e-9          # joint units (m, rad)
 TIP_TOLERANCE = 1e-4                  # m, on top of the planned tip error (FK discretisations differ)
 SOLVE_TIMEOUT = 60.0                  # s, NLP build + solve on a loaded machine
@@ -215,7 +215,7 @@ def test_the_sim_passes_through_every_planned_point(ros):
     steps = graph.sim.steps
     for k, t_k in enumerate(np.linspace(0.0, DURATION, INTERVALS + 1)[1:], start=1):
         elapsed, joints = min(steps, key=lambda step: abs(step[0] - t_k))
-        assert abs(elapsed - t_k) < 1e-9, (k, elapsed)   # 500 Hz steps land on the nodes
+        assert abs(elapsed - t_k) < 1e-9, (k, elapsed)   # the sim's steps land on the nodes
         np.testing.assert_allclose(joints, planned[k], atol=INTEGRATION_TOLERANCE, rtol=0,
                                    err_msg=f"node {k}")
 

@@ -172,7 +172,7 @@ def test_sim_node_stops_cleanly_on_a_signal(signum, process_env, tmp_path):
                    and time.monotonic() < deadline):
                 assert process.poll() is None, (tmp_path / "stderr").read_text()
                 time.sleep(0.05)
-            time.sleep(0.5 + 0.3 * attempt)   # timers running
+            time.sleep(0.2 + 0.2 * attempt)   # timers running (2000 Hz: 400+ callbacks)
             code, stderr = signal_and_wait(process, signum, tmp_path)
         finally:
             stop(process)

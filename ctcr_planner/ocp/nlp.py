@@ -21,12 +21,13 @@ Derivatives: every node and interval quantity is one SX Function whose gradient,
 Lagrangian Hessian are generated symbolically once (CasADi AD) and mapped over the nodes and
 intervals. The stage functions are CSE'd (``ca.cse``), their Hessians are not: CSE of a Hessian
 removes only 2-5 % of its instructions (198k -> 189k per node), does not change the solve times
-measurably, and cost 0.57 s of a 0.79 s build (FTL deviation) and 3.5 s of 4.0 s (swept area; bench/ocp.py).
-Then :class:`TranscribedOcp` assembles them into the NLP's block (tri)diagonal Jacobian
-and Hessian and hands them to ``nlpsol`` as ``grad_f``, ``jac_g`` and ``hess_lag``. The symbolic work is
-therefore independent of m (only the sparse MX assembly grows with m), and evaluation is one pass
-of SX code per block. bench/ocp.py compares this with CasADi's own MX AD (about 2x slower solves)
-and with expanding the whole NLP to SX (slightly faster solves, but a build growing with m).
+measurably, and cost 0.57 s of a 0.79 s build (FTL deviation) and 3.5 s of 4.0 s (swept area;
+bench/ocp.py). :class:`TranscribedOcp` assembles the blocks into the NLP's block (tri)diagonal
+Jacobian and Hessian and hands them to ``nlpsol`` as ``grad_f``, ``jac_g`` and ``hess_lag``. The
+symbolic work is therefore independent of m (only the sparse MX assembly grows with m), and
+evaluation is one pass of SX code per block. bench/ocp.py compares this with CasADi's own MX AD
+(about 2x slower solves) and with expanding the whole NLP to SX (slightly faster solves, but a
+build growing with m).
 
 Every request datum that is not a bound is a parameter (:class:`ParameterLayout`), the FTL
 reference y_FTL of (13) included: the closed-form curve (13)-(14) is an expression of symbolic
