@@ -48,3 +48,18 @@ def test_ros2_run_finds_exactly_one_launcher(executable):
     interpreter = Path(path.read_text().splitlines()[0].removeprefix("#!"))
     assert interpreter.parent == Path(sys.prefix) / "bin", f"{path} runs {interpreter}, not the venv's python"
 
+
+
+def test_launchers_console_scripts_and_the_lookup_name_the_same_executables():
+    """CMakeLists.txt installs the launchers, setup.py the console scripts, ros2_run.py lists the
+    executables: the three must agree (a node added to one place only fails here)."""
+    from importlib.metadata import distribution
+
+    from ament_index_python.packages import get_package_prefix
+
+    launchers = {p.name for p in (Path(get_package_prefix(PACKAGE)) / "lib" / PACKAGE).iterdir()}
+    assert launchers == set(EXECUTABLES)
+    scripts = {e.name: e.value for e in distribution(PACKAGE).entry_points
+               if e.group == "console_scripts" and e.name != "ctcr-planner"}
+    assert scripts == {f"ctcr-{exe.replace('_', '-')}": f"ctcr_planner.nodes.{exe}:main"
+                       for exe in EXECUTABLES}
