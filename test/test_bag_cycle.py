@@ -96,6 +96,7 @@ def record_cycle(ros, bag_dir):
                           == ExecutionStatus.STATE_SUCCEEDED, 10.0)
     ros.spin_for(0.3)
     recorder.close()
+    ros.spin_for(0.2)   # the listener takes what was published before the close (the streams go on)
     return listener, result
 
 

@@ -1,4 +1,5 @@
-"""What the plots take from a bag: the plan (bag/plots.load_plan) and its tangent target."""
+"""What the plots take from a bag: the plan (bag/plots.load_plan) and its tangent target; the
+backbone figure's close-up of the tip region."""
 
 from __future__ import annotations
 
@@ -7,7 +8,8 @@ from types import SimpleNamespace
 import numpy as np
 from geometry_msgs.msg import Quaternion
 
-from ctcr_planner.bag.plots import PLAN_REQUEST, PLAN_RESULT, load_plan, tangent_target
+from ctcr_planner.bag.plots import (PLAN_REQUEST, PLAN_RESULT, TIP_REGION_MIN_HALF_WIDTH,
+                                    load_plan, resampled_polyline, tangent_target, tip_region)
 from ctcr_planner.msg import ControlPoint, PlanRequest, PlanResult
 from ctcr_planner.nodes.plan_messages import z_axis
 from ctcr_planner.ocp import OrientationMode, PlanStatus
@@ -51,3 +53,21 @@ def test_the_full_orientation_target_is_the_quaternions_z_axis():
     request = PlanRequest(orientation_mode=int(OrientationMode.FULL), target_orientation=orientation)
     data = SimpleNamespace(request=request, target_pose=None)
     np.testing.assert_allclose(tangent_target(data), z_axis("q", orientation), atol=1e-15)
+
+
+def test_the_close_up_holds_the_tip_trace_with_a_margin_and_a_minimum_size():
+    small = np.array([[-20.0, 28.0, 144.0], [-18.5, 28.5, 143.2], [-17.9, 28.9, 142.8]])  # as 6.3
+    centre, half = tip_region(small)
+    assert half == TIP_REGION_MIN_HALF_WIDTH
+    np.testing.assert_allclose(centre, (small.min(axis=0) + small.max(axis=0)) / 2)
+    large = np.array([[0.0, 0.0, 150.0], [-40.0, 0.0, 100.0]])                            # as 6.1
+    centre, half = tip_region(large)
+    assert half == 50.0                    # twice the half extent: a margin of half the extent
+    assert np.all(np.abs(large - centre) <= half / 2)
+
+
+def test_close_up_lines_are_resampled_along_their_arclength():
+    line = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 3.0, 1.0]])   # 4 mm long
+    dense = resampled_polyline(line)
+    assert len(dense) == 21 and np.allclose(dense[[0, 5, -1]], line)   # 0.2 mm apart, corners kept
+    np.testing.assert_allclose(np.linalg.norm(np.diff(dense, axis=0), axis=1), 0.2)

@@ -129,44 +129,72 @@ def _xyz_mm(points) -> np.ndarray:
 
 
 def plot_backbone(markers, n_tubes: int | None, path: Path) -> Path:
-    """Fig. 2a: backbones at the time nodes (sections coloured by tube count) and the tip trace."""
+    """Fig. 2a: backbones at the time nodes (sections coloured by tube count) and the tip trace;
+    left the whole robot, right a close-up of the tip region (:func:`tip_region`), where small
+    motions such as 6.3's reorientation are visible."""
     from matplotlib.lines import Line2D
 
-    plt, fig = _figure(figsize=(6, 5.5))
-    ax = fig.add_subplot(projection="3d")
-    legend = {}
-    everything = [np.zeros((1, 3))]
+    plt, fig = _figure(figsize=(11, 5.5))
+    whole, close_up = (fig.add_subplot(1, 2, i, projection="3d") for i in (1, 2))
+    legend, everything, tip_points = {}, [np.zeros((1, 3))], []
     for m in markers.markers:
         if m.ns == "backbone" and len(m.points) > 1:
             xyz = _xyz_mm(m.points)
-            ax.plot(*xyz.T, color=_rgba(m.color), linewidth=1.6 if m.color.a >= 1 else 0.9)
+            style = {"color": _rgba(m.color), "linewidth": 1.6 if m.color.a >= 1 else 0.9}
+            draw = "plot"
             if n_tubes:
-                tubes = m.id % n_tubes + 1
-                legend.setdefault(tubes, (m.color.r, m.color.g, m.color.b))
+                legend.setdefault(m.id % n_tubes + 1, (m.color.r, m.color.g, m.color.b))
         elif m.ns in ("tip_trace", "path") and len(m.points) > 1:
             xyz = _xyz_mm(m.points)
-            ax.plot(*xyz.T, color=_rgba(m.color)[:3], linewidth=1.2,
-                    linestyle="-" if m.ns == "tip_trace" else "--")
+            style = {"color": _rgba(m.color)[:3], "linewidth": 1.2,
+                     "linestyle": "-" if m.ns == "tip_trace" else "--"}
+            draw = "plot"
             legend.setdefault(m.ns, _rgba(m.color)[:3])
         elif m.ns == "target":
             xyz = _xyz_mm([m.pose.position])
-            ax.scatter(*xyz.T, s=60, color=_rgba(m.color)[:3], edgecolors="k", depthshade=False)
+            style = {"s": 60, "color": _rgba(m.color)[:3], "edgecolors": "k", "depthshade": False}
+            draw = "scatter"
             legend.setdefault("target", _rgba(m.color)[:3])
         else:
             continue
+        getattr(whole, draw)(*xyz.T, **style)
+        close_up_xyz = resampled_polyline(xyz) if draw == "plot" else xyz
+        getattr(close_up, draw)(*close_up_xyz.T, axlim_clip=True, **style)
         everything.append(xyz)
-    _equal_axes(ax, np.vstack(everything))
-    ax.set_xlabel("x [mm]")
-    ax.set_ylabel("y [mm]")
-    ax.set_zlabel("z [mm]")
-    ax.set_title("Backbone evolution")
+        if m.ns in ("tip_trace", "target"):
+            tip_points.append(xyz)
+    _set_axes(whole, *_equal_box(np.vstack(everything)), "Backbone evolution")
+    if tip_points:
+        _set_axes(close_up, *tip_region(np.vstack(tip_points)), "Tip region (close-up)")
+    else:
+        close_up.remove()
     labels = {"tip_trace": "tip trace", "path": "requested path", "target": "target"}
     handles = [Line2D([], [], color=c, marker="o" if k == "target" else None,
                       linestyle="none" if k == "target" else "-",
                       label=labels.get(k, f"{k} tube{'s' if k != 1 else ''}"))
                for k, c in sorted(legend.items(), key=_legend_order)]
-    ax.legend(handles=handles, loc="upper left", fontsize=8)
-    return _save(plt, fig, path)
+    whole.legend(handles=handles, loc="upper left", fontsize=8)
+    fig.subplots_adjust(left=0.02, right=0.95, bottom=0.04, top=0.93, wspace=0.15)
+    return _save(plt, fig, path, tight=False)
+
+
+TIP_REGION_MIN_HALF_WIDTH = 10.0   # [mm] of the close-up's cube
+CLOSE_UP_SPACING = 0.2             # [mm] between the points of a line in the close-up
+
+
+def resampled_polyline(xyz: np.ndarray) -> np.ndarray:
+    """The polyline resampled every CLOSE_UP_SPACING (the close-up clips at its limits point by
+    point, so the few marker points inside it would draw nothing)."""
+    arclength = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xyz, axis=0), axis=1))])
+    s = np.linspace(0.0, arclength[-1], max(int(arclength[-1] / CLOSE_UP_SPACING), 1) + 1)
+    return np.column_stack([np.interp(s, arclength, xyz[:, i]) for i in range(3)])
+
+
+def tip_region(tip_xyz: np.ndarray) -> tuple[np.ndarray, float]:
+    """Centre and half width [mm] of the close-up cube: the tip trace and target with a margin of
+    half their extent on every side, at least ``TIP_REGION_MIN_HALF_WIDTH``."""
+    centre, half = _equal_box(tip_xyz)
+    return centre, max(2.0 * half, TIP_REGION_MIN_HALF_WIDTH)
 
 
 def _legend_order(item) -> tuple:
@@ -177,12 +205,24 @@ def _legend_order(item) -> tuple:
     return (1, ("tip_trace", "path", "target").index(key))
 
 
-def _equal_axes(ax, xyz: np.ndarray) -> None:
+def _equal_box(xyz: np.ndarray) -> tuple[np.ndarray, float]:
+    """Centre and half width of the smallest cube around the points (half width >= 1 mm)."""
     lo, hi = xyz.min(axis=0), xyz.max(axis=0)
-    centre, half = (lo + hi) / 2, max((hi - lo).max() / 2, 1.0)
-    for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
+    return (lo + hi) / 2, max((hi - lo).max() / 2, 1.0)
+
+
+def _set_axes(ax, centre: np.ndarray, half: float, title: str) -> None:
+    from matplotlib.ticker import MaxNLocator
+
+    limits = (ax.set_xlim, ax.set_ylim, ax.set_zlim)
+    for axis, setter, c in zip((ax.xaxis, ax.yaxis, ax.zaxis), limits, centre):
         setter(c - half, c + half)
+        axis.set_major_locator(MaxNLocator(5))
     ax.set_box_aspect((1, 1, 1))
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.set_zlabel("z [mm]")
+    ax.set_title(title)
 
 
 def plot_controls(result, path: Path) -> Path:
@@ -216,8 +256,9 @@ def plot_tangent_angle(t: np.ndarray, angles: np.ndarray, path: Path) -> Path:
     return _save(plt, fig, path)
 
 
-def _save(plt, fig, path: Path) -> Path:
-    fig.tight_layout()
+def _save(plt, fig, path: Path, tight: bool = True) -> Path:
+    if tight:
+        fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
     return path
