@@ -64,6 +64,10 @@ PR_SET_PDEATHSIG = 1
 FASTDDS_PROFILES_VARIABLE = "FASTRTPS_DEFAULT_PROFILES_FILE"   # Fast DDS 2.x (Jazzy)
 
 DOMAIN_PROBE_TIME = 0.7   # [s] of discovery before a domain counts as free (localhost: < 0.1 s)
+# [s] on the domain before the request goes out: Fast DDS participants announce themselves every
+# 3 s, and a newcomer sometimes hears of one only then (measured: 1 probe in 8 took 3.1 s, the
+# rest 0.2-0.6 s), so only after a full period are other nodes on the domain sure to have shown up.
+DOMAIN_SETTLE_TIME = 3.3
 DEFAULT_DURATION = 5.0
 SHORT_INTERVALS = 4
 SHORT_DURATION = 1.0
@@ -408,6 +412,7 @@ class Demo:
         self.context = None
         self.node = None
         self.executor = None
+        self.joined_domain_at = 0.0   # time.monotonic() when our node joined the domain
         self.observed = Observed()
         self.run_dir: Path | None = None
         self.executed = False   # a plan was executed and recorded: the bag has something to plot
@@ -507,7 +512,9 @@ class Demo:
             self.check_signal()
             self._start_node(exe, parameters[exe], env)
 
-        self.console.say("waiting for the nodes (planner, simulator, recorder subscriptions)")
+        self.console.say("waiting for the nodes (planner, simulator, recorder subscriptions; "
+                         f"at least {DOMAIN_SETTLE_TIME:g} s on the domain, so that any other node "
+                         "on it shows up)")
         self._wait_until_ready(args.startup_timeout)
         self.console.say("nodes ready")
 
@@ -606,6 +613,7 @@ class Demo:
         rclpy.init(context=self.context, domain_id=domain,
                    signal_handler_options=SignalHandlerOptions.NO, args=[])
         self.node = rclpy.create_node(DEMO_NODE_NAME, context=self.context)
+        self.joined_domain_at = time.monotonic()
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
 
@@ -712,6 +720,10 @@ class Demo:
         for topic, subscription in self.subscriptions.items():
             if subscription.get_publisher_count() < 1:
                 missing.append(f"our {topic} subscription matched")
+        on_domain = time.monotonic() - self.joined_domain_at
+        if on_domain < DOMAIN_SETTLE_TIME:
+            missing.append(f"{DOMAIN_SETTLE_TIME - on_domain:.1f} s more on domain {self.domain} "
+                           "(any other node there announces itself within one period)")
         return missing
 
     # -- request, progress, result --
