@@ -138,25 +138,10 @@ def plot_backbone(markers, n_tubes: int | None, path: Path) -> Path:
     whole, close_up = (fig.add_subplot(1, 2, i, projection="3d") for i in (1, 2))
     legend, everything, tip_points = {}, [np.zeros((1, 3))], []
     for m in markers.markers:
-        if m.ns == "backbone" and len(m.points) > 1:
-            xyz = _xyz_mm(m.points)
-            style = {"color": _rgba(m.color), "linewidth": 1.6 if m.color.a >= 1 else 0.9}
-            draw = "plot"
-            if n_tubes:
-                legend.setdefault(m.id % n_tubes + 1, (m.color.r, m.color.g, m.color.b))
-        elif m.ns in ("tip_trace", "path") and len(m.points) > 1:
-            xyz = _xyz_mm(m.points)
-            style = {"color": _rgba(m.color)[:3], "linewidth": 1.2,
-                     "linestyle": "-" if m.ns == "tip_trace" else "--"}
-            draw = "plot"
-            legend.setdefault(m.ns, _rgba(m.color)[:3])
-        elif m.ns == "target":
-            xyz = _xyz_mm([m.pose.position])
-            style = {"s": 60, "color": _rgba(m.color)[:3], "edgecolors": "k", "depthshade": False}
-            draw = "scatter"
-            legend.setdefault("target", _rgba(m.color)[:3])
-        else:
+        drawing = _marker_drawing(m, n_tubes, legend)
+        if drawing is None:
             continue
+        draw, xyz, style = drawing
         getattr(whole, draw)(*xyz.T, **style)
         close_up_xyz = resampled_polyline(xyz) if draw == "plot" else xyz
         getattr(close_up, draw)(*close_up_xyz.T, axlim_clip=True, **style)
@@ -176,6 +161,25 @@ def plot_backbone(markers, n_tubes: int | None, path: Path) -> Path:
     whole.legend(handles=handles, loc="upper left", fontsize=8)
     fig.subplots_adjust(left=0.02, right=0.95, bottom=0.04, top=0.93, wspace=0.15)
     return _save(plt, fig, path, tight=False)
+
+
+def _marker_drawing(m, n_tubes: int | None, legend: dict):
+    """(Axes3D method, points [mm], style) of one marker of the backbone figure, or None for
+    markers it does not show; adds the marker's legend entry to ``legend``."""
+    if m.ns == "backbone" and len(m.points) > 1:
+        if n_tubes:
+            legend.setdefault(m.id % n_tubes + 1, (m.color.r, m.color.g, m.color.b))
+        return "plot", _xyz_mm(m.points), {"color": _rgba(m.color),
+                                           "linewidth": 1.6 if m.color.a >= 1 else 0.9}
+    if m.ns in ("tip_trace", "path") and len(m.points) > 1:
+        legend.setdefault(m.ns, _rgba(m.color)[:3])
+        return "plot", _xyz_mm(m.points), {"color": _rgba(m.color)[:3], "linewidth": 1.2,
+                                           "linestyle": "-" if m.ns == "tip_trace" else "--"}
+    if m.ns == "target":
+        legend.setdefault("target", _rgba(m.color)[:3])
+        return "scatter", _xyz_mm([m.pose.position]), {"s": 60, "color": _rgba(m.color)[:3],
+                                                       "edgecolors": "k", "depthshade": False}
+    return None
 
 
 TIP_REGION_MIN_HALF_WIDTH = 10.0   # [mm] of the close-up's cube
