@@ -4,10 +4,10 @@ colcon (from PyPI, in the venv) types the package by package.xml (ament_cmake) a
 CMakeLists.txt; the install tree, once `install/setup.bash` is sourced, must import the interfaces
 and hold the `ros2 run` launchers.
 
-The workspace of each mode lives in the environment (``<venv>/colcon-test/<checkout>/<mode>``) and is built
-the way a developer rebuilds one: its ``build/`` is kept, so CMake redoes only what the sources
-changed (a first build takes 20-45 s, an unchanged rebuild about 1 s), while ``install/`` and
-``log/`` are removed first, so every file the test inspects was installed by this run. A lock
+The workspace of each mode lives in the environment (``<venv>/colcon-test/<checkout>/<mode>``)
+and is built the way a developer rebuilds one: its ``build/`` is kept, so CMake redoes only what
+the sources changed (a first build takes 20-45 s, an unchanged rebuild 1-4 s), while ``install/``
+and ``log/`` are removed first, so every file the test inspects was installed by this run. A lock
 keeps concurrent test runs out of each other's workspace.
 """
 
