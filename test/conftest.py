@@ -162,3 +162,31 @@ def process_env(ros_domain):
     env = localhost_discovery(dict(os.environ))
     env["ROS_DOMAIN_ID"] = str(ros_domain)
     return env
+
+
+# ---- the command line, in process ---------------------------------------------------------------
+
+class CliRun:
+    """What ``python -m ctcr_planner ARGS`` would leave: exit status, stdout and stderr."""
+
+    def __init__(self, returncode: int, stdout: str, stderr: str):
+        self.returncode, self.stdout, self.stderr = returncode, stdout, stderr
+
+
+@pytest.fixture
+def cli(capsys):
+    """``cli(*args)`` runs ``ctcr_planner.__main__.main(args)`` in this process (no interpreter
+    start-up: the process-level paths are tested once per verb with a subprocess). An exception
+    escaping ``main`` is not caught: it fails the test with the traceback the process would
+    print."""
+    from ctcr_planner.__main__ import main
+
+    def run(*args: str) -> CliRun:
+        capsys.readouterr()
+        try:
+            status = main(list(args))
+        except SystemExit as exc:   # argparse's usage errors
+            status = exc.code
+        captured = capsys.readouterr()
+        return CliRun(status, captured.out, captured.err)
+    return run

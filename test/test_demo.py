@@ -272,33 +272,27 @@ STAGES = {
 }
 
 
-@pytest.mark.parametrize("stage,signum,repeat", [("domain probe", signal.SIGINT, 1),
-                                                 ("startup", signal.SIGINT, 1),
-                                                 ("waiting for nodes", signal.SIGINT, 1),
-                                                 ("solve", signal.SIGINT, 1),
-                                                 ("execution", signal.SIGINT, 1),
-                                                 ("execution", signal.SIGTERM, 1),
-                                                 ("execution", signal.SIGINT, 3)],
-                         ids=["probe", "startup", "waiting", "solve", "execution", "sigterm", "ctrl-c-x3"])
-def test_a_signal_at_any_stage_leaves_no_process_and_a_readable_bag(tmp_path, demo_env, stage,
-                                                                     signum, repeat, demo_domains):
-    """Interrupted (repeat > 1: Ctrl-C pressed again while it stops), the demo still stops every
-    node itself, the recorder last and cleanly, and exits 128 + signal."""
-    demo = DemoProcess(demo_args(tmp_path, demo_domains.next(), "--no-plots"), demo_env)
+def interrupt(demo: DemoProcess, signum: int, repeat: int = 1) -> int:
+    """Send ``signum`` ``repeat`` times (0.1 s apart: Ctrl-C pressed again while it stops); the
+    demo's exit status."""
     try:
-        demo.wait_for_line(STAGES[stage])
         for _ in range(repeat):
             os.kill(demo.process.pid, signum)
             time.sleep(0.1)
-        status = demo.finish(timeout=60)
+        return demo.finish(timeout=60)
     finally:
         if demo.process.poll() is None:
             demo.kill()
+
+
+def assert_interrupted_cleanly(demo: DemoProcess, status: int, signum: int, bag: Path,
+                               stage: str) -> None:
+    """Exit status 128 + signal, every node stopped by the demo itself (the recorder last and
+    cleanly once the request went out), nothing left, and a readable bag."""
     assert status == 128 + signum, demo.output
     assert f"interrupted by {signal.Signals(signum).name}" in demo.output
     assert_nodes_stopped(demo)
     assert_nothing_left(demo)
-    bag = tmp_path / "run" / "bag"
     if stage in ("solve", "execution"):
         assert (bag / "metadata.yaml").is_file(), demo.output
         assert "recorder_node stopped (exit status 0)" in demo.output
@@ -306,6 +300,28 @@ def test_a_signal_at_any_stage_leaves_no_process_and_a_readable_bag(tmp_path, de
         messages = read_bag(bag)   # the recorder was stopped cleanly: the bag is complete
         if stage in ("solve", "execution"):
             assert messages.get("/plan_request"), sorted(messages)
+
+
+# SIGINT during the execution is the busy-domain test's first demo (test_a_busy_domain_is_refused).
+@pytest.mark.parametrize("stage,signum,repeat", [("domain probe", signal.SIGINT, 1),
+                                                 ("startup", signal.SIGINT, 1),
+                                                 ("waiting for nodes", signal.SIGINT, 1),
+                                                 ("solve", signal.SIGINT, 1),
+                                                 ("execution", signal.SIGTERM, 1),
+                                                 ("execution", signal.SIGINT, 3)],
+                         ids=["probe", "startup", "waiting", "solve", "sigterm", "ctrl-c-x3"])
+def test_a_signal_at_any_stage_leaves_no_process_and_a_readable_bag(tmp_path, demo_env, stage,
+                                                                     signum, repeat, demo_domains):
+    """Interrupted at ``stage`` (repeat > 1: Ctrl-C pressed again while it stops), the demo
+    stops every node itself and exits 128 + signal (assert_interrupted_cleanly)."""
+    demo = DemoProcess(demo_args(tmp_path, demo_domains.next(), "--no-plots"), demo_env)
+    try:
+        demo.wait_for_line(STAGES[stage])
+    except BaseException:
+        demo.kill()
+        raise
+    status = interrupt(demo, signum, repeat)
+    assert_interrupted_cleanly(demo, status, signum, tmp_path / "run" / "bag", stage)
 
 
 def test_an_unreachable_target_fails_with_a_clear_message(tmp_path, demo_domains, demo_env):
@@ -345,13 +361,14 @@ def test_the_readme_command_sets_up_and_runs_the_demo_verb():
 def test_a_busy_domain_is_refused(tmp_path, demo_env, demo_domains):
     """--domain-id of a domain with nodes on it (another demo's) is refused: at once if discovery
     shows them within the initial probe, else before the request goes out (it then stops the
-    nodes it started); the other demo carries on."""
+    nodes it started); the other demo carries on, and a SIGINT then stops it cleanly in its
+    execution stage (the execution case of the signal test above)."""
     first = DemoProcess(["--short", "--duration", "30", "--no-plots", "--out", str(tmp_path / "a"),
                          "--domain-id", str(demo_domains.next())], demo_env)
     try:
         line = first.wait_for_line(r"ROS domain \d+ \(localhost only\)")
         domain = re.search(r"ROS domain (\d+)", line).group(1)
-        first.wait_for_line(r"^executing \[")
+        first.wait_for_line(STAGES["execution"])
         second = DemoProcess(["--short", "--domain-id", domain, "--out", str(tmp_path / "b")],
                              demo_env)
         assert second.finish() == 1, second.output
@@ -360,12 +377,11 @@ def test_a_busy_domain_is_refused(tmp_path, demo_env, demo_domains):
         assert_nodes_stopped(second)
         assert_nothing_left(second)
         assert first.process.poll() is None, first.output
-        os.kill(first.process.pid, signal.SIGINT)
-        assert first.finish(timeout=60) == 130, first.output
-    finally:
-        if first.process.poll() is None:
-            first.kill()
-    assert_nothing_left(first)
+    except BaseException:
+        first.kill()
+        raise
+    status = interrupt(first, signal.SIGINT)
+    assert_interrupted_cleanly(first, status, signal.SIGINT, tmp_path / "a" / "bag", "execution")
 
 
 def test_bad_options_fail_before_starting_anything(tmp_path, demo_env, demo_domains):

@@ -1,4 +1,6 @@
-"""``python -m ctcr_planner fk CONFIGS.json [--robot ROBOT.yaml]`` via subprocess."""
+"""``python -m ctcr_planner fk CONFIGS.json [--robot ROBOT.yaml]``: in process (the ``cli``
+fixture) for the outputs and errors; through a subprocess for what only a process shows (the exit
+status of a closed pipe, one error's status and stderr, the installed console script)."""
 
 import json
 import subprocess
@@ -13,17 +15,16 @@ from ctcr_planner.model import KinematicsModel, load_robot
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_fk(tmp_path, configs, *extra):
+def configs_file(tmp_path, configs) -> str:
     path = tmp_path / "configs.json"
     path.write_text(configs if isinstance(configs, str) else json.dumps(configs))
-    return subprocess.run([sys.executable, "-m", "ctcr_planner", "fk", str(path), *extra],
-                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+    return str(path)
 
 
-def test_fk_prints_tip_pose_and_backbone(tmp_path):
+def test_fk_prints_tip_pose_and_backbone(tmp_path, cli):
     configs = [{"L": [0.04, 0.06, 0.05], "theta": [0.5, 3.64, 3.84]},
                {"L": [0.05, 0.0, 0.03], "theta": [0.0, 1.0, -2.0]}]
-    proc = run_fk(tmp_path, configs)
+    proc = cli("fk", configs_file(tmp_path, configs))
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
     model = KinematicsModel(load_robot(ROOT / "config" / "robots" / "table1.yaml"))
@@ -49,9 +50,9 @@ def test_fk_output_closed_early_by_the_reader_is_quiet(tmp_path):
     assert proc.wait(timeout=120) == 141 and stderr == ""
 
 
-def test_fk_with_other_robot(tmp_path):
-    proc = run_fk(tmp_path, [{"L": [0.05, 0.04], "theta": [0.1, 0.2]}],
-                  "--robot", str(ROOT / "config" / "robots" / "two_tubes.yaml"))
+def test_fk_with_other_robot(tmp_path, cli):
+    proc = cli("fk", configs_file(tmp_path, [{"L": [0.05, 0.04], "theta": [0.1, 0.2]}]),
+               "--robot", str(ROOT / "config" / "robots" / "two_tubes.yaml"))
     assert proc.returncode == 0, proc.stderr
     assert len(json.loads(proc.stdout)[0]["tip_position"]) == 3
 
@@ -63,16 +64,19 @@ def test_fk_with_other_robot(tmp_path):
     ("not json", "error"),
     ({"L": [0.04, 0.06, 0.05]}, "JSON list"),
 ])
-def test_fk_errors_go_to_stderr_without_traceback(tmp_path, configs, message):
-    proc = run_fk(tmp_path, configs)
-    assert proc.returncode != 0
-    assert message in proc.stderr and "Traceback" not in proc.stderr
+def test_fk_errors_go_to_stderr_without_traceback(tmp_path, configs, message, cli):
+    proc = cli("fk", configs_file(tmp_path, configs))
+    assert proc.returncode == 1
+    assert message in proc.stderr and proc.stderr.count("\n") == 1, proc.stderr
     assert proc.stdout == ""
 
 
-def test_fk_missing_robot_file(tmp_path):
-    proc = run_fk(tmp_path, [], "--robot", str(tmp_path / "nope.yaml"))
-    assert proc.returncode != 0 and "nope.yaml" in proc.stderr and "Traceback" not in proc.stderr
+def test_fk_missing_robot_file_is_one_line_on_stderr_and_status_1_of_the_process(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "ctcr_planner", "fk", configs_file(tmp_path, []),
+                           "--robot", str(tmp_path / "nope.yaml")],
+                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1 and proc.stdout == ""
+    assert "nope.yaml" in proc.stderr and proc.stderr.count("\n") == 1, proc.stderr
 
 
 def test_installed_console_script_finds_the_shipped_robot_outside_the_repository(tmp_path):

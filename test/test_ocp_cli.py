@@ -1,4 +1,5 @@
-"""The plan and paper-tables verbs through a subprocess."""
+"""The plan and paper-tables verbs: in process (the ``cli`` fixture), and the installed console
+script as a process (sourced and not)."""
 
 import json
 import subprocess
@@ -7,16 +8,11 @@ from pathlib import Path
 
 import pytest
 
-EXAMPLE = "config/examples/6_3_reorient.yaml"
+EXAMPLE = str(Path(__file__).resolve().parents[1] / "config" / "examples" / "6_3_reorient.yaml")
 
 
-def run(*args):
-    return subprocess.run([sys.executable, "-m", "ctcr_planner", *args], capture_output=True,
-                          text=True, timeout=240)
-
-
-def test_plan_prints_json_with_the_documented_keys():
-    done = run("plan", EXAMPLE, "--set", "intervals=4", "--set", "lambda=0.5", "--json")
+def test_plan_prints_json_with_the_documented_keys(cli):
+    done = cli("plan", EXAMPLE, "--set", "intervals=4", "--set", "lambda=0.5", "--json")
     assert done.returncode == 0, done.stderr
     result = json.loads(done.stdout)
     for key in ("status", "objective", "M1", "J1", "J2", "J3", "tip_position_error",
@@ -27,8 +23,8 @@ def test_plan_prints_json_with_the_documented_keys():
     assert result["y"][0] == pytest.approx([0.04, 0.06, 0.05, 0.5, 3.64, 3.84])   # section 6, SI
 
 
-def test_plan_rejects_an_invalid_override():
-    done = run("plan", EXAMPLE, "--set", "lambda0=-1", "--json")
+def test_plan_rejects_an_invalid_override(cli):
+    done = cli("plan", EXAMPLE, "--set", "lambda0=-1", "--json")
     assert done.returncode == 1
     result = json.loads(done.stdout)
     assert result["status"] == "INVALID_REQUEST" and "lambda0" in result["message"]
@@ -48,10 +44,10 @@ def test_installed_console_script_plans_a_shipped_example_by_name_outside_the_re
     assert json.loads(done.stdout)["status"] == "SUCCEEDED"
 
 
-def test_plan_names_the_shipped_examples_for_an_unknown_one(tmp_path):
-    done = subprocess.run([sys.executable, "-m", "ctcr_planner", "plan", "no_such_example"],
-                          cwd=tmp_path, capture_output=True, text=True, timeout=240)
-    assert done.returncode == 1 and "Traceback" not in done.stderr
+def test_plan_names_the_shipped_examples_for_an_unknown_one(tmp_path, monkeypatch, cli):
+    monkeypatch.chdir(tmp_path)
+    done = cli("plan", "no_such_example")
+    assert done.returncode == 1 and done.stderr.count("\n") == 1, done.stderr
     assert "6_3_reorient" in done.stderr
 
 
@@ -61,19 +57,19 @@ def test_plan_names_the_shipped_examples_for_an_unknown_one(tmp_path):
     ("- just\n- a list\n", [], "expected a YAML mapping"),
     (None, ["lambda0=[1"], "--set lambda0: not a YAML value"),
 ])
-def test_plan_reports_a_bad_example_in_one_line_without_traceback(tmp_path, content, overrides, words):
+def test_plan_reports_a_bad_example_in_one_line_without_traceback(tmp_path, content, overrides, words,
+                                                                  cli):
     example = EXAMPLE
     if content is not None:
         example = tmp_path / "bad.yaml"
         example.write_text(content)
-    done = run("plan", str(example), *(a for o in overrides for a in ("--set", o)))
-    assert done.returncode != 0
-    assert "Traceback" not in done.stderr, done.stderr
+    done = cli("plan", str(example), *(a for o in overrides for a in ("--set", o)))
+    assert done.returncode == 1
     assert words in done.stderr and done.stderr.count("\n") == 1, done.stderr
 
 
-def test_paper_tables_prints_both_tables_next_to_the_paper():
-    done = run("paper-tables")
+def test_paper_tables_prints_both_tables_next_to_the_paper(cli):
+    done = cli("paper-tables")
     assert done.returncode == 0, done.stderr
     out = done.stdout
     assert "Table 2" in out and "Table 3" in out
