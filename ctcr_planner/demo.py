@@ -6,8 +6,9 @@ session, on a private ROS domain with localhost discovery (one without other nod
 probed before the start and checked again before the request); sends the example's PlanRequest
 (paper 6.1 by default) once the recorder has subscribed to every topic; shows the solver progress
 (``plan_progress``) and the execution progress (``execution_status``); prints a summary of the
-received PlanResult; stops the nodes (the recorder last, with SIGINT, so the bag is finished) and
-writes the plots of the bag. Everything lands in one run folder::
+received PlanResult; once the recorder reports (``/recorder/status``) at least the messages the
+demo received on each of its topics, stops the nodes (the recorder last, with SIGINT, so the bag
+is finished) and writes the plots of the bag. Everything lands in one run folder::
 
     runs/<UTC time>-<example>/
         bag/bag_0.mcap, bag/metadata.yaml   rosbag2-compatible MCAP (all topics)
@@ -68,6 +69,9 @@ DOMAIN_PROBE_TIME = 0.7   # [s] of discovery before a domain counts as free (loc
 # 3 s, and a newcomer sometimes hears of one only then (measured: 1 probe in 8 took 3.1 s, the
 # rest 0.2-0.6 s), so only after a full period are other nodes on the domain sure to have shown up.
 DOMAIN_SETTLE_TIME = 3.3
+# [s] to wait after the plan (and its execution) for the recorder to report every message the demo
+# received; the publishers are stopped only then (they take undelivered latched messages with them).
+RECORDING_TIMEOUT = 5.0
 DEFAULT_DURATION = 5.0
 SHORT_INTERVALS = 4
 SHORT_DURATION = 1.0
@@ -391,12 +395,23 @@ def fmt(value) -> str:
 
 @dataclass
 class Observed:
-    """What the demo node received."""
+    """What the demo node received: the messages it uses, and how many arrived on each topic."""
 
     progress: list = field(default_factory=list)
     result: object = None
     trajectory: object = None
     statuses: list = field(default_factory=list)
+    recording: object = None        # the recorder's latest RecordingStatus
+    counts: dict = field(default_factory=dict)   # topic -> messages received
+
+
+def unrecorded_topics(received: dict[str, int], recording) -> list[str]:
+    """Topics of ``received`` (name -> messages the demo got) on which the recorder's
+    RecordingStatus ``recording`` (None: none yet) counts fewer messages. The demo and the recorder
+    subscribe before any of the nodes' publishers exist, so the recorder must get at least as many."""
+    recorded = dict(zip(recording.topics, recording.message_counts)) if recording is not None else {}
+    return [topic for topic, count in sorted(received.items())
+            if recorded.get("/" + topic, 0) < count]
 
 
 class Demo:
@@ -532,8 +547,8 @@ class Demo:
         if status is not None and status.has_plan:
             self.console.say(f"executing the plan on the simulated robot ({duration:g} s)")
             execution_time = self._wait_for_execution(duration)
-            self.sleep(0.5)   # let the recorder take the last messages off the wire
             self.executed = True
+        self._wait_for_recording()
         self._write_results(result, status_name, execution_time, time_to_result, example, domain)
         self._print_summary(result, status_name, execution_time, time_to_result, example)
         if status is None or status.name != "SUCCEEDED":
@@ -637,22 +652,29 @@ class Demo:
                       self.node.get_node_names_and_namespaces() if name != DEMO_NODE_NAME)
 
     def _create_endpoints(self) -> None:
-        from ctcr_planner.msg import ExecutionStatus, PlanProgress, PlanRequest, PlanResult
+        from ctcr_planner.msg import (ExecutionStatus, PlanProgress, PlanRequest, PlanResult,
+                                      RecordingStatus)
         from ctcr_planner.nodes.topics import QOS
         from trajectory_msgs.msg import JointTrajectory
 
         obs = self.observed
         self.request_publisher = self.node.create_publisher(PlanRequest, "plan_request",
                                                             QOS["plan_request"])
-        create = self.node.create_subscription
+
+        def create(msg_type, topic, callback):
+            def counted(msg):
+                obs.counts[topic] = obs.counts.get(topic, 0) + 1
+                callback(msg)
+            return self.node.create_subscription(msg_type, topic, counted, QOS[topic])
+
         self.subscriptions = {
-            "plan_progress": create(PlanProgress, "plan_progress", obs.progress.append,
-                                    QOS["plan_progress"]),
-            "plan_result": create(PlanResult, "plan_result", self._on_result, QOS["plan_result"]),
-            "planned_trajectory": create(JointTrajectory, "planned_trajectory",
-                                         self._on_trajectory, QOS["planned_trajectory"]),
-            "execution_status": create(ExecutionStatus, "execution_status", obs.statuses.append,
-                                       QOS["execution_status"]),
+            "plan_progress": create(PlanProgress, "plan_progress", obs.progress.append),
+            "plan_result": create(PlanResult, "plan_result", self._on_result),
+            "planned_trajectory": create(JointTrajectory, "planned_trajectory", self._on_trajectory),
+            "execution_status": create(ExecutionStatus, "execution_status", obs.statuses.append),
+            "recording_status": self.node.create_subscription(
+                RecordingStatus, f"/{RECORDER_NAME}/status",
+                lambda msg: setattr(obs, "recording", msg), QOS["recording_status"]),
         }
 
     def _on_result(self, msg) -> None:
@@ -758,6 +780,18 @@ class Demo:
             shown = len(obs.progress)
         self.console.end_line()
         return obs.result
+
+    def _wait_for_recording(self) -> None:
+        """Wait until the recorder reports at least the messages we received on each of our
+        topics (at most RECORDING_TIMEOUT; then a warning names the topics the bag may lack)."""
+        deadline = time.monotonic() + RECORDING_TIMEOUT
+        while missing := unrecorded_topics(self.observed.counts, self.observed.recording):
+            if time.monotonic() > deadline:
+                self.console.say(f"warning: after {RECORDING_TIMEOUT:g} s the recorder still has "
+                                 f"fewer messages than we received on {', '.join(missing)}: the "
+                                 "bag may lack them")
+                return
+            self.spin(0.05)
 
     def _wait_for_execution(self, duration: float) -> float:
         """Follow execution_status of our trajectory until SUCCEEDED; returns the execution time

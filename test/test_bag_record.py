@@ -149,3 +149,44 @@ def test_recorder_subscribes_late_topics_and_gets_latched_messages(ros, tmp_path
 def test_existing_bag_directory_is_refused(ros, tmp_path):
     with pytest.raises(FileExistsError):
         BagRecorder(ros.node("recorder"), tmp_path)
+
+
+def test_recorder_node_reports_its_counts_on_its_status_topic_and_does_not_record_it(ros, tmp_path):
+    """RecordingStatus on /recorder/status follows the messages written per topic, is latched
+    (a late subscriber gets the last one), is not itself in the bag, and says finished at the end."""
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import String
+
+    from ctcr_planner.msg import RecordingStatus
+    from ctcr_planner.nodes.recorder_node import RecorderNode
+    from ctcr_planner.nodes.topics import QOS
+
+    bag = tmp_path / "bag"
+    recorder = ros.add(RecorderNode(context=ros.context, parameter_overrides=[
+        Parameter("bag", value=str(bag)), Parameter("discovery_period", value=0.05),
+        Parameter("status_period", value=0.05), Parameter("exclude", value=EXCLUDE)]))
+    user = ros.node("user")
+    chatter = user.create_publisher(String, "chatter", 10)
+    assert ros.spin_until(lambda: "/chatter" in recorder.recorder.counts())
+    assert ros.wait_for_subscribers(chatter)
+    for i in range(4):
+        chatter.publish(String(data=f"m{i}"))
+    assert ros.spin_until(lambda: recorder.recorder.message_count == 4)
+    statuses = []   # subscribed only now: the latched status arrives all the same
+    user.create_subscription(RecordingStatus, "/recorder/status", statuses.append,
+                             QOS["recording_status"])
+    assert ros.spin_until(lambda: statuses and statuses[-1].message_count == 4), statuses
+    last = statuses[-1]
+    assert dict(zip(last.topics, last.message_counts)) == {"/chatter": 4}
+    assert last.bag == str(bag) and not last.finished
+    count = len(statuses)
+    ros.spin_for(0.3)   # nothing new recorded, no new status (a recorded status would be news)
+    assert len(statuses) == count, [s.message_count for s in statuses]
+    assert "/recorder/status" not in recorder.recorder.counts()
+    ros.executor.remove_node(recorder)
+    ros.nodes.remove(recorder)
+    recorder.destroy_node()
+    assert ros.spin_until(lambda: len(statuses) > count), "no final status"
+    assert statuses[-1].finished and statuses[-1].message_count == 4
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert [t["topic_metadata"]["name"] for t in info["topics_with_message_count"]] == ["/chatter"]

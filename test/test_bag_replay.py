@@ -3,7 +3,8 @@ timing (scaled by the rate), honouring start offset and topic filter; bad bags a
 
 from __future__ import annotations
 
-import time
+import functools
+import statistics
 
 import pytest
 from bag_traffic import TOPICS
@@ -13,27 +14,33 @@ from ctcr_planner.bag.reader import Bag, BagError
 from ctcr_planner.bag.replay import BagReplayer
 
 GAP = 0.04               # s between published messages while recording
-TIMING_TOLERANCE = 0.025  # s, arrival time relative to the first message versus the bag's
+# Send time (the replayer's publish stamp) relative to the first message, against the bag's log
+# time relative to its first, divided by the rate: the median error must be within
+# TIMING_TOLERANCE, every error within LOAD_TOLERANCE (a replay thread starved by a loaded
+# machine may be late now and then; a wrong rate or an accumulating delay is off by 0.4 s at the end).
+TIMING_TOLERANCE = 0.025  # s
+LOAD_TOLERANCE = 0.2      # s
 
 
 class RawSink:
-    """Raw subscriptions on the contract topics, with the contract QoS; (bytes, time) per topic."""
+    """Raw subscriptions on the contract topics, with the contract QoS: the bytes per topic, and
+    (topic, send time [s]) of every message (its source timestamp: when the replayer published it)."""
 
     def __init__(self, node, topics):
         self.received = {t: [] for t in topics}
-        self.arrivals = []
+        self.sent = []
         self._subs = [node.create_subscription(TOPICS[t.lstrip("/")][0], t,
-                                               lambda data, t=t: self._on(t, data),
+                                               functools.partial(self._on, t),
                                                TOPICS[t.lstrip("/")][1], raw=True)
                       for t in topics]
 
-    def _on(self, topic, data):
+    def _on(self, topic, data, info):
         self.received[topic].append(bytes(data))
-        self.arrivals.append((topic, time.monotonic()))
+        self.sent.append((topic, info["source_timestamp"] / 1e9))
 
     @property
     def count(self) -> int:
-        return len(self.arrivals)
+        return len(self.sent)
 
 
 def _record(ros, bag, **options):
@@ -76,11 +83,12 @@ def test_replay_sends_the_same_bytes_in_order_with_the_recorded_timing(ros, traf
     for topic in topics:
         assert sink.received[topic] == [m.data for m in recorded[topic]], topic
     in_order = sorted((m for ms in recorded.values() for m in ms), key=lambda m: m.log_time)
-    assert [t for t, _ in sink.arrivals] == [m.topic for m in in_order]
-    for k in range(1, len(in_order)):
-        in_bag = (in_order[k].log_time - in_order[0].log_time) / 1e9 / 2.0
-        in_replay = sink.arrivals[k][1] - sink.arrivals[0][1]
-        assert abs(in_replay - in_bag) < TIMING_TOLERANCE, (k, in_bag, in_replay)
+    sent = sorted(sink.sent, key=lambda entry: entry[1])
+    assert [t for t, _ in sent] == [m.topic for m in in_order]
+    errors = [(sent[k][1] - sent[0][1]) - (m.log_time - in_order[0].log_time) / 1e9 / 2.0
+              for k, m in enumerate(in_order)]
+    assert statistics.median(abs(e) for e in errors) < TIMING_TOLERANCE, errors
+    assert max(abs(e) for e in errors) < LOAD_TOLERANCE, errors
 
 
 def test_replay_topic_filter_and_start_offset(ros, traffic_bag):

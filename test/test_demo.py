@@ -445,6 +445,20 @@ def test_localhost_discovery_sets_the_range_and_the_shipped_profile_unless_one_i
     assert int(announcements.findtext("dds:period/dds:nanosec", namespaces=ns)) == 100_000_000
 
 
+def test_the_demo_waits_for_the_recorder_to_hold_what_it_received():
+    from ctcr_planner.demo import unrecorded_topics
+    from ctcr_planner.msg import RecordingStatus
+
+    received = {"plan_result": 1, "execution_status": 3}
+    assert unrecorded_topics(received, None) == ["execution_status", "plan_result"]
+    status = RecordingStatus(topics=["/plan_result", "/execution_status", "/joint_states"],
+                             message_counts=[1, 2, 500])
+    assert unrecorded_topics(received, status) == ["execution_status"]
+    status.message_counts = [1, 4, 500]
+    assert unrecorded_topics(received, status) == []
+    assert unrecorded_topics({}, None) == []
+
+
 def test_status_names_and_plans_come_from_ocp_plan_status():
     from ctcr_planner.demo import plan_status
     from ctcr_planner.msg import PlanResult as PlanResultMsg

@@ -7,7 +7,7 @@ import pytest
 from geometry_msgs.msg import PoseStamped
 
 from conftest import make_harness
-from ctcr_planner.msg import ControlPoint, PlanProgress, PlanRequest, PlanResult
+from ctcr_planner.msg import ControlPoint, PlanProgress, PlanRequest, PlanResult, RecordingStatus
 from ctcr_planner.srv import ComputePlan
 
 
@@ -48,6 +48,11 @@ def sample_progress() -> PlanProgress:
     return PlanProgress(request_id="req-7", iteration=4, objective=21.5, constraint_violation=1e-7, elapsed=0.05)
 
 
+def sample_recording_status() -> RecordingStatus:
+    return RecordingStatus(bag="/tmp/run/bag", finished=True, topics=["/plan_result", "/joint_states"],
+                           message_counts=[1, 2 ** 40], message_count=2 ** 40 + 1)
+
+
 def assert_request_equal(got: PlanRequest, sent: PlanRequest):
     assert got.request_id == sent.request_id and got.header.frame_id == "ctcr_base"
     assert (got.target_position.x, got.target_position.z) == (-0.04, 0.1)
@@ -82,6 +87,8 @@ def test_status_constants_are_distinct():
     (PlanRequest, sample_request, assert_request_equal),
     (PlanResult, sample_result, assert_result_equal),
     (PlanProgress, sample_progress, lambda got, sent: (got == sent) or pytest.fail(f"{got} != {sent}")),
+    (RecordingStatus, sample_recording_status,
+     lambda got, sent: (got == sent) or pytest.fail(f"{got} != {sent}")),
 ])
 def test_custom_message_round_trip_between_two_nodes(ros_any_executor, message_type, make, check):
     ros = ros_any_executor

@@ -13,6 +13,8 @@ from ament_index_python.packages import get_package_share_directory, get_resourc
 from ctcr_planner.ros2_run import EXECUTABLES, PACKAGE, ros2_run_executable
 
 REPO = Path(__file__).resolve().parents[1]
+SOURCE_INTERFACES = sorted(str(p.relative_to(REPO)) for pattern in ("msg/*.msg", "srv/*.srv")
+                           for p in REPO.glob(pattern))
 
 
 def test_package_is_in_the_ament_index_where_its_interfaces_are_imported_from():
@@ -21,14 +23,12 @@ def test_package_is_in_the_ament_index_where_its_interfaces_are_imported_from():
     content, prefix = get_resource("packages", PACKAGE)
     assert Path(msg.__file__).resolve().is_relative_to(Path(prefix).resolve()), (msg.__file__, prefix)
     interfaces, _ = get_resource("rosidl_interfaces", PACKAGE)
-    assert set(interfaces.split()) >= {"msg/PlanRequest.msg", "msg/PlanResult.msg",
-                                       "msg/PlanProgress.msg", "msg/ControlPoint.msg", "msg/ExecutionStatus.msg",
-                                       "srv/ComputePlan.srv"}
+    assert set(interfaces.split()) >= set(SOURCE_INTERFACES) >= {
+        "msg/PlanRequest.msg", "msg/PlanResult.msg", "msg/PlanProgress.msg", "msg/ControlPoint.msg",
+        "msg/ExecutionStatus.msg", "msg/RecordingStatus.msg", "srv/ComputePlan.srv"}
 
 
-@pytest.mark.parametrize("relative", ["package.xml", "msg/PlanRequest.msg", "msg/PlanResult.msg",
-                                      "msg/PlanProgress.msg", "msg/ControlPoint.msg", "msg/ExecutionStatus.msg",
-                                      "srv/ComputePlan.srv"])
+@pytest.mark.parametrize("relative", ["package.xml", *SOURCE_INTERFACES])
 def test_share_files_are_installed_as_in_the_source(relative):
     installed = Path(get_package_share_directory(PACKAGE)) / relative
     assert installed.read_bytes() == (REPO / relative).read_bytes()

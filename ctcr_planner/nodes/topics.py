@@ -25,7 +25,11 @@ QOS = {
     "backbone": _profile(1),
     "tip_pose": _profile(10),
     "execution_status": _profile(10, latched=True),
+    "recording_status": _profile(1, latched=True),
 }
+
+# recorder_node's RecordingStatus, private to the node: /recorder/status under its default name.
+RECORDING_STATUS_TOPIC = "~/status"
 
 # sim_node must not execute a stale plan when it starts: it subscribes the latched trajectory
 # topic volatile (a volatile subscription matches a transient_local publisher).
