@@ -587,3 +587,30 @@ def test_sim_rejects_bad_trajectories_and_then_executes_a_good_one(ros):
     assert done.clamped and done.clamped_joints == ["tube3_extension"]
     assert sim.joints[names.index("tube3_extension")] == pytest.approx(0.11)
     assert sim.joints[names.index("tube2_extension")] == start[names.index("tube2_extension")]
+
+
+def test_a_stop_signal_while_a_node_is_constructed_lets_it_finish_and_clean_up():
+    """SIGINT while a node's constructor runs (the recorder creating its bag, say): run_node lets
+    the construction complete, ends the spin loop at once and destroys the node; exit status 0."""
+    import os
+    import signal
+
+    from rclpy.node import Node
+
+    from ctcr_planner.nodes.common import run_node
+
+    events = []
+
+    class Starting(Node):
+        def __init__(self):
+            super().__init__("starting")
+            os.kill(os.getpid(), signal.SIGINT)
+            events.append("constructed")
+
+        def destroy_node(self):
+            events.append("destroyed")
+            return super().destroy_node()
+
+    assert run_node(Starting, "usage", args=["starting"]) == 0
+    assert events == ["constructed", "destroyed"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler   # restored

@@ -1,7 +1,9 @@
 """Spin a node until SIGINT/SIGTERM, context shutdown, or a done condition.
 
-Signals only set a flag that the spin loop checks between callbacks, so a callback (a chunk being
-written) is never cut short, and the context is still valid while the caller finishes its bag.
+Inside :func:`stop_signals` the stop signals only set a flag, which the spin loop checks between
+callbacks: a callback (a chunk being written) is never cut short, a node under construction is
+finished first (and then destroyed properly: a recorder that is stopped while it starts still
+finishes its bag), and the context is still valid while the caller finishes its work.
 Use with ``rclpy.init(..., signal_handler_options=SignalHandlerOptions.NO)``.
 """
 
@@ -9,7 +11,8 @@ from __future__ import annotations
 
 import signal
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -17,11 +20,23 @@ from rclpy.executors import ExternalShutdownException
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
-def spin_until_stopped(node, done: Callable[[], bool] = lambda: False,
-                       period: float = 0.1) -> str:
-    """Spin ``node``; returns why it stopped: ``'signal'``, ``'shutdown'`` or ``'done'``."""
+@contextmanager
+def stop_signals() -> Iterator[threading.Event]:
+    """While inside, SIGINT and SIGTERM set the yielded Event instead of interrupting; the previous
+    handlers come back on exit."""
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in STOP_SIGNALS}
+    try:
+        yield stop
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def spin_until_stopped(node, stop: threading.Event, done: Callable[[], bool] = lambda: False,
+                       period: float = 0.1) -> str:
+    """Spin ``node`` until ``stop`` is set (returns ``'signal'``), the context is shut down
+    (``'shutdown'``) or ``done()`` holds (``'done'``)."""
     try:
         while not stop.is_set():
             if done():
@@ -32,6 +47,3 @@ def spin_until_stopped(node, done: Callable[[], bool] = lambda: False,
         return "signal"
     except ExternalShutdownException:
         return "shutdown"
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)

@@ -20,7 +20,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
-from ctcr_planner.bag.spin import spin_until_stopped
+from ctcr_planner.bag.spin import spin_until_stopped, stop_signals
 from ctcr_planner.config import config_dir
 
 PACKAGE = "ctcr_planner"
@@ -120,30 +120,29 @@ def run_node(node_factory: Callable[[], Node], usage: str, args=None,
              exit_status: Callable[[Node], int] = lambda node: 0) -> int:
     """``main`` of a node: ``--help`` (before any ROS start-up), else init, spin, clean shutdown.
 
-    rclpy's signal handlers are off: SIGINT/SIGTERM only end the spin loop
-    (:func:`ctcr_planner.bag.spin.spin_until_stopped`), then the node is destroyed (its timers,
-    the planner's worker thread) while the context is still valid, and the context is shut down
-    last, so nothing publishes into a shut-down context. The loop also ends when ``done(node)``
-    holds. Returns the exit status: ``exit_status(node)`` (0 by default, also after
+    rclpy's signal handlers are off: from ``rclpy.init`` on, SIGINT/SIGTERM only set a flag
+    (:func:`ctcr_planner.bag.spin.stop_signals`) that ends the spin loop, also when they arrive
+    while the node is being constructed (it is finished, then destroyed); the node is destroyed
+    (its timers, the planner's worker thread, the recorder's bag) while the context is still
+    valid, and the context is shut down last, so nothing publishes into a shut-down context. The
+    loop also ends when ``done(node)`` holds. Returns the exit status: ``exit_status(node)`` (0 by default, also after
     SIGINT/SIGTERM), or 1 when the node cannot start (one of ``startup_errors``: bad parameter,
     robot file or bag), with a one-line error.
     """
     if wants_help(sys.argv if args is None else args):
         print(usage)
         return 0
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        node = node_factory()
-    except KeyboardInterrupt:
-        rclpy.try_shutdown()
-        return 0
-    except startup_errors as exc:
-        print(f"error: cannot start: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 1
-    try:
-        spin_until_stopped(node, done=lambda: done(node))
-        return exit_status(node)
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    with stop_signals() as stop:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            node = node_factory()
+        except startup_errors as exc:
+            print(f"error: cannot start: {exc}", file=sys.stderr)
+            rclpy.try_shutdown()
+            return 1
+        try:
+            spin_until_stopped(node, stop, done=lambda: done(node))
+            return exit_status(node)
+        finally:
+            node.destroy_node()
+            rclpy.try_shutdown()
