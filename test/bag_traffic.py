@@ -5,6 +5,7 @@ decoded messages (rclpy, rosbags or mcap_ros2 objects) field by field against th
 
 from __future__ import annotations
 
+import copy
 import math
 import numbers
 from collections.abc import Sequence
@@ -23,6 +24,17 @@ from visualization_msgs.msg import Marker, MarkerArray
 from ctcr_planner.msg import ControlPoint, ExecutionStatus, PlanProgress, PlanRequest, PlanResult
 
 N_TUBES = 3
+
+
+REFERENCE_DEPTH = 1000   # the recorder's queue depth
+
+
+def deep_queue(profile: QoSProfile, depth: int = REFERENCE_DEPTH) -> QoSProfile:
+    """``profile`` (reliability, durability) with a queue as deep as the recorder's: a reference
+    subscriber must not drop messages when its executor falls behind (a depth-1 topic would)."""
+    profile = copy.copy(profile)
+    profile.depth = depth
+    return profile
 
 
 def qos(depth: int, latched: bool = False) -> QoSProfile:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import yaml
-from bag_traffic import same_values
+from bag_traffic import deep_queue, same_values
 from conftest import make_harness
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
@@ -60,14 +60,15 @@ def tangent_request() -> PlanRequest:
 
 
 class RawListener:
-    """Raw subscriptions (contract QoS) on the given topics; the received bytes in order."""
+    """Raw subscriptions on the given topics (``deep_queue`` of the contract QoS: the depth-1
+    /backbone stream dropped messages when the executor fell behind); the received bytes in order."""
 
     def __init__(self, node, topics):
         self.received = {t: [] for t in topics}
         for t in topics:
             node.create_subscription(message_class(TYPES[t]), t,
                                      lambda data, t=t: self.received[t].append(bytes(data)),
-                                     QOS[t.lstrip("/")], raw=True)
+                                     deep_queue(QOS[t.lstrip("/")]), raw=True)
 
     def decoded(self, topic: str) -> list:
         return [deserialize_message(b, message_class(TYPES[topic])) for b in self.received[topic]]

@@ -7,7 +7,7 @@ import functools
 import statistics
 
 import pytest
-from bag_traffic import TOPICS
+from bag_traffic import TOPICS, deep_queue
 from test_bag_record import record_traffic
 
 from ctcr_planner.bag.reader import Bag, BagError
@@ -23,15 +23,15 @@ LOAD_TOLERANCE = 0.2      # s
 
 
 class RawSink:
-    """Raw subscriptions on the contract topics, with the contract QoS: the bytes per topic, and
-    (topic, send time [s]) of every message (its source timestamp: when the replayer published it)."""
+    """Raw subscriptions on the contract topics (``deep_queue`` of the contract QoS): the bytes per
+    topic, and (topic, send time [s]) of every message (its source timestamp: when the replayer published it)."""
 
     def __init__(self, node, topics):
         self.received = {t: [] for t in topics}
         self.sent = []
         self._subs = [node.create_subscription(TOPICS[t.lstrip("/")][0], t,
                                                functools.partial(self._on, t),
-                                               TOPICS[t.lstrip("/")][1], raw=True)
+                                               deep_queue(TOPICS[t.lstrip("/")][1]), raw=True)
                       for t in topics]
 
     def _on(self, topic, data, info):
