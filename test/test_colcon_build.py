@@ -6,7 +6,8 @@ and hold the `ros2 run` launchers.
 
 The workspace of each mode lives in the environment (``<venv>/colcon-test/<checkout>/<mode>``)
 and is built the way a developer rebuilds one: its ``build/`` is kept, so CMake redoes only what
-the sources changed (a first build takes 20-45 s, an unchanged rebuild 1-4 s), while ``install/``
+the sources changed (a first build takes 20-45 s, an unchanged rebuild 1-4 s; a kept build/ that
+no longer builds is removed and built once from scratch), while ``install/``
 and ``log/`` are removed first, so every file the test inspects was installed by this run. A lock
 keeps concurrent test runs out of each other's workspace.
 """
@@ -78,7 +79,14 @@ def workspace(request):
 
 @pytest.mark.parametrize("mode", [[], ["--symlink-install"]], ids=["plain", "symlink-install"])
 def test_colcon_build_installs_importable_interfaces(workspace, mode):
+    incremental = (workspace / "build").exists()
     build = colcon_build(workspace, *mode)
+    if build.returncode != 0 and incremental:
+        # A kept build/ can be left broken (a build killed half-way, a manual build with the other
+        # mode): like a developer, rebuild once from a clean build/; a real failure fails again.
+        print("incremental colcon build failed, rebuilding from scratch:\n" + build.stdout[-2000:])
+        shutil.rmtree(workspace / "build")
+        build = colcon_build(workspace, *mode)
     assert build.returncode == 0, build.stdout[-4000:] + build.stderr[-2000:]
     install = workspace / "install" / "ctcr_planner"
     for executable in ("planner_node", "sim_node", "recorder_node", "replay_node"):
