@@ -654,10 +654,11 @@ class Demo:
     def _create_endpoints(self) -> None:
         from ctcr_planner.msg import (ExecutionStatus, PlanProgress, PlanRequest, PlanResult,
                                       RecordingStatus)
-        from ctcr_planner.nodes.topics import QOS
+        from ctcr_planner.nodes.topics import QOS, RECORDING_STATUS_TOPIC
         from trajectory_msgs.msg import JointTrajectory
 
         obs = self.observed
+        recording_status = f"/{RECORDER_NAME}/{RECORDING_STATUS_TOPIC.removeprefix('~/')}"
         self.request_publisher = self.node.create_publisher(PlanRequest, "plan_request",
                                                             QOS["plan_request"])
 
@@ -673,7 +674,7 @@ class Demo:
             "planned_trajectory": create(JointTrajectory, "planned_trajectory", self._on_trajectory),
             "execution_status": create(ExecutionStatus, "execution_status", obs.statuses.append),
             "recording_status": self.node.create_subscription(
-                RecordingStatus, f"/{RECORDER_NAME}/status",
+                RecordingStatus, recording_status,
                 lambda msg: setattr(obs, "recording", msg), QOS["recording_status"]),
         }
 

@@ -125,9 +125,9 @@ def run_node(node_factory: Callable[[], Node], usage: str, args=None,
     while the node is being constructed (it is finished, then destroyed); the node is destroyed
     (its timers, the planner's worker thread, the recorder's bag) while the context is still
     valid, and the context is shut down last, so nothing publishes into a shut-down context. The
-    loop also ends when ``done(node)`` holds. Returns the exit status: ``exit_status(node)`` (0 by default, also after
-    SIGINT/SIGTERM), or 1 when the node cannot start (one of ``startup_errors``: bad parameter,
-    robot file or bag), with a one-line error.
+    loop also ends when ``done(node)`` holds. Returns the exit status: ``exit_status(node)`` (0
+    by default, also after SIGINT/SIGTERM), or 1 when the node cannot start (one of
+    ``startup_errors``: bad parameter, robot file or bag), with a one-line error.
     """
     if wants_help(sys.argv if args is None else args):
         print(usage)
