@@ -11,6 +11,7 @@ xdist worker, see DOMAIN_SLOTS).
 
 import itertools
 import os
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -166,27 +167,21 @@ def process_env(ros_domain):
 
 # ---- the command line, in process ---------------------------------------------------------------
 
-class CliRun:
-    """What ``python -m ctcr_planner ARGS`` would leave: exit status, stdout and stderr."""
-
-    def __init__(self, returncode: int, stdout: str, stderr: str):
-        self.returncode, self.stdout, self.stderr = returncode, stdout, stderr
-
-
 @pytest.fixture
 def cli(capsys):
     """``cli(*args)`` runs ``ctcr_planner.__main__.main(args)`` in this process (no interpreter
-    start-up: the process-level paths are tested once per verb with a subprocess). An exception
+    start-up: the process-level paths are tested once per verb with a subprocess) and returns what
+    ``python -m ctcr_planner ARGS`` would, as a ``subprocess.CompletedProcess``. An exception
     escaping ``main`` is not caught: it fails the test with the traceback the process would
     print."""
     from ctcr_planner.__main__ import main
 
-    def run(*args: str) -> CliRun:
+    def run(*args: str) -> subprocess.CompletedProcess:
         capsys.readouterr()
         try:
             status = main(list(args))
         except SystemExit as exc:   # argparse's usage errors
             status = exc.code
         captured = capsys.readouterr()
-        return CliRun(status, captured.out, captured.err)
+        return subprocess.CompletedProcess(list(args), status, captured.out, captured.err)
     return run

@@ -24,7 +24,8 @@ LOAD_TOLERANCE = 0.2      # s
 
 class RawSink:
     """Raw subscriptions on the contract topics (``deep_queue`` of the contract QoS): the bytes per
-    topic, and (topic, send time [s]) of every message (its source timestamp: when the replayer published it)."""
+    topic, and (topic, send time [s]) of every message (its source timestamp: when the replayer
+    published it)."""
 
     def __init__(self, node, topics):
         self.received = {t: [] for t in topics}
