@@ -185,3 +185,32 @@ def cli(capsys):
         captured = capsys.readouterr()
         return subprocess.CompletedProcess(list(args), status, captured.out, captured.err)
     return run
+
+
+# ---- scheduling over the xdist workers --------------------------------------------------------------
+
+# scripts/run_tests.sh runs ``--dist loadgroup --no-loadscope-reorder``: the workers take the tests
+# one at a time in collection order, and the tests marked ``xdist_group(name)`` (those sharing an
+# expensive module fixture) as one unit on one worker, so that fixture runs once per suite. These
+# modules are collected first, in this order: their tests start processes (colcon and CMake, the
+# demo's four nodes, node launchers) or share a long fixture, and run longest. Started first, they
+# overlap with the short in-process tests instead of forming the tail; on a fresh clone the two
+# first colcon builds (40-70 s each) run on two workers at once instead of one after the other.
+LONGEST_FIRST = ("test_colcon_build.py", "test_demo.py", "test_bag_cycle.py",
+                 "test_nodes_processes.py", "test_ocp_cli.py", "test_kinematics_reference.py")
+
+
+def pytest_collection_modifyitems(items):
+    """Collection order: the LONGEST_FIRST modules first (stable: each module stays in order)."""
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
+def pytest_runtest_setup(item):
+    """Under ``--dist loadgroup`` xdist appends ``@<group>`` to the node id of every test marked
+    ``xdist_group`` and schedules by it; with pytest 9.2 that silently stopped (pytest-xdist#1386),
+    so a grouped test fails here if its group did not take."""
+    if (item.config.getoption("loadgroup", default=False)
+            and item.get_closest_marker("xdist_group") and "@" not in item.nodeid):
+        pytest.fail("pytest-xdist ignored this test's xdist_group mark (pytest-xdist#1386): "
+                    "use the pytest pinned in requirements-dev.txt", pytrace=False)

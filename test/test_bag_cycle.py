@@ -30,6 +30,9 @@ from ctcr_planner.nodes.planner_node import PlannerNode
 from ctcr_planner.nodes.sim_node import PAPER_INITIAL_CONTROLS, SimNode
 from ctcr_planner.nodes.topics import QOS
 
+# Every test shares the ``cycle`` fixture: one xdist worker runs them all (conftest).
+pytestmark = pytest.mark.xdist_group("bag_cycle")
+
 PLANNER_PARAMS = [Parameter("intervals", value=5), Parameter("trajectory_duration", value=0.5)]
 SOLVE_TIMEOUT = 60.0
 # Topics published once per event (exactly equal in bag and subscriber) and periodic streams

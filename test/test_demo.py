@@ -183,6 +183,10 @@ def demo_args(tmp_path: Path, domain: int, *extra: str) -> list[str]:
 
 # ---- a full short run --------------------------------------------------------------------------------
 
+# The tests of short_run run on one xdist worker, so the demo runs once per suite (conftest).
+shares_short_run = pytest.mark.xdist_group("demo_short_run")
+
+
 @pytest.fixture(scope="module")
 def short_run(tmp_path_factory, demo_domains):
     """One complete ``demo --short`` run (shared by the checks below)."""
@@ -194,6 +198,7 @@ def short_run(tmp_path_factory, demo_domains):
     return demo, status, tmp_path / "run", time.monotonic() - started
 
 
+@shares_short_run
 def test_short_run_succeeds_and_fills_the_run_folder(short_run):
     demo, status, run_dir, wall = short_run
     assert status == 0, demo.output
@@ -216,6 +221,7 @@ def test_short_run_succeeds_and_fills_the_run_folder(short_run):
     assert wall < RUN_TIMEOUT
 
 
+@shares_short_run
 def test_bag_holds_the_whole_session_and_the_plan_result(short_run):
     demo, status, run_dir, _ = short_run
     assert status == 0, demo.output
@@ -229,6 +235,7 @@ def test_bag_holds_the_whole_session_and_the_plan_result(short_run):
     assert 2 in states, f"no SUCCEEDED execution status in the bag: {states}"
 
 
+@shares_short_run
 def test_summary_json_and_bag_agree(short_run):
     demo, status, run_dir, _ = short_run
     assert status == 0, demo.output
@@ -302,25 +309,25 @@ def assert_interrupted_cleanly(demo: DemoProcess, status: int, signum: int, bag:
             assert messages.get("/plan_request"), sorted(messages)
 
 
-# SIGINT during the execution is the busy-domain test's first demo (test_a_busy_domain_is_refused).
-@pytest.mark.parametrize("stage,signum,repeat", [("domain probe", signal.SIGINT, 1),
-                                                 ("startup", signal.SIGINT, 1),
-                                                 ("waiting for nodes", signal.SIGINT, 1),
-                                                 ("solve", signal.SIGINT, 1),
-                                                 ("execution", signal.SIGTERM, 1),
-                                                 ("execution", signal.SIGINT, 3)],
-                         ids=["probe", "startup", "waiting", "solve", "sigterm", "ctrl-c-x3"])
+# SIGINT during the execution, pressed three times (Ctrl-C again while the demo stops), is the
+# busy-domain test's first demo (test_a_busy_domain_is_refused).
+@pytest.mark.parametrize("stage,signum", [("domain probe", signal.SIGINT),
+                                          ("startup", signal.SIGINT),
+                                          ("waiting for nodes", signal.SIGINT),
+                                          ("solve", signal.SIGINT),
+                                          ("execution", signal.SIGTERM)],
+                         ids=["probe", "startup", "waiting", "solve", "sigterm"])
 def test_a_signal_at_any_stage_leaves_no_process_and_a_readable_bag(tmp_path, demo_env, stage,
-                                                                     signum, repeat, demo_domains):
-    """Interrupted at ``stage`` (repeat > 1: Ctrl-C pressed again while it stops), the demo
-    stops every node itself and exits 128 + signal (assert_interrupted_cleanly)."""
+                                                                     signum, demo_domains):
+    """Interrupted at ``stage``, the demo stops every node itself and exits 128 + signal
+    (assert_interrupted_cleanly)."""
     demo = DemoProcess(demo_args(tmp_path, demo_domains.next(), "--no-plots"), demo_env)
     try:
         demo.wait_for_line(STAGES[stage])
     except BaseException:
         demo.kill()
         raise
-    status = interrupt(demo, signum, repeat)
+    status = interrupt(demo, signum)
     assert_interrupted_cleanly(demo, status, signum, tmp_path / "run" / "bag", stage)
 
 
@@ -361,8 +368,8 @@ def test_the_readme_command_sets_up_and_runs_the_demo_verb():
 def test_a_busy_domain_is_refused(tmp_path, demo_env, demo_domains):
     """--domain-id of a domain with nodes on it (another demo's) is refused: at once if discovery
     shows them within the initial probe, else before the request goes out (it then stops the
-    nodes it started); the other demo carries on, and a SIGINT then stops it cleanly in its
-    execution stage (the execution case of the signal test above)."""
+    nodes it started); the other demo carries on, and Ctrl-C pressed three times then stops it
+    cleanly in its execution stage (the SIGINT execution case of the signal test above)."""
     first = DemoProcess(["--short", "--duration", "30", "--no-plots", "--out", str(tmp_path / "a"),
                          "--domain-id", str(demo_domains.next())], demo_env)
     try:
@@ -380,7 +387,7 @@ def test_a_busy_domain_is_refused(tmp_path, demo_env, demo_domains):
     except BaseException:
         first.kill()
         raise
-    status = interrupt(first, signal.SIGINT)
+    status = interrupt(first, signal.SIGINT, repeat=3)
     assert_interrupted_cleanly(first, status, signal.SIGINT, tmp_path / "a" / "bag", "execution")
 
 
