@@ -1,5 +1,6 @@
 """Kinematics model: closed forms, invariances, API contract, errors, AD derivatives, FTL curve."""
 
+import threading
 from pathlib import Path
 
 import casadi as ca
@@ -7,7 +8,7 @@ import numpy as np
 import pytest
 
 from ctcr_planner.model import (FollowTheLeaderCurve, KinematicsError, KinematicsModel,
-                                load_robot)
+                                load_robot, shared_model)
 
 ROBOTS = Path(__file__).resolve().parents[1] / "config" / "robots"
 Y_PAPER = np.array([0.04, 0.06, 0.05, 0.5, 3.64, 3.84])               # section 6, y(0), SI
@@ -326,3 +327,45 @@ def test_ftl_curve_is_smooth_at_zero_curvature():
     f = ca.Function("f", [y_sym], [r, ca.jacobian(ca.vec(r), y_sym)])
     value, jac = (np.array(v) for v in f(Y_FTL))
     assert np.abs(value.T - [[0, 0, 0.05], [0, 0, 0.2]]).max() < 1e-15 and np.all(np.isfinite(jac))
+
+
+def run_in_threads(work, count: int = 3) -> None:
+    """Run ``work(i)`` in ``count`` threads at once; re-raise the first exception."""
+    errors = []
+
+    def guarded(i):
+        try:
+            work(i)
+        except BaseException as exc:   # noqa: BLE001 -- reported by the test thread
+            errors.append(exc)
+    threads = [threading.Thread(target=guarded, args=(i,)) for i in range(count)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    if errors:
+        raise errors[0]
+
+
+def test_the_casadi_build_evaluates_functions_from_several_threads():
+    """shared_model relies on it: the pinned wheel's per-call work memory and locked symbolics."""
+    flags = ca.CasadiMeta.compiler_flags().split()
+    assert "-DCASADI_WITH_THREAD" in flags and "-DCASADI_WITH_THREADSAFE_SYMBOLICS" in flags, flags
+
+
+def test_a_shared_model_is_one_per_robot_and_options_and_solves_from_threads_as_alone(robot):
+    model = shared_model(robot)
+    assert shared_model(load_robot(ROBOTS / "table1.yaml")) is model   # equal robots, one model
+    assert shared_model(robot, substeps=4) is not model
+    assert (model.substeps, shared_model(robot, substeps=4).substeps) == (8, 4)
+    rng = np.random.default_rng(3)
+    controls = [np.r_[rng.uniform(0.01, 0.08, 3), rng.uniform(0, 2 * np.pi, 3)] for _ in range(60)]
+    alone = [model.solve(y).r for y in controls]
+    mismatches = []
+
+    def solve_shuffled(i):
+        for j in np.random.default_rng(i).permutation(len(controls)):
+            if not np.array_equal(model.solve(controls[j]).r, alone[j]):
+                mismatches.append(j)
+    run_in_threads(solve_shuffled)
+    assert not mismatches, mismatches

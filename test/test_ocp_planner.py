@@ -1,6 +1,7 @@
 """Planner: the section 6 examples' properties, verification, warm start, time limit, callback."""
 
 import dataclasses
+import threading
 
 import casadi as ca
 import numpy as np
@@ -112,6 +113,33 @@ def test_one_built_solver_serves_any_ftl_reference():
     again = fresh.solve(example("6_1_ftl_deviation.yaml").problem)
     assert again.objective == pytest.approx(results["paper"].objective, rel=1e-12)
     assert fresh.build_count == 1
+
+
+def test_planners_sharing_builds_share_the_transcription_and_solve_at_once_as_alone():
+    """share_builds: one model and transcription per process, own IPOPT instances per Planner;
+    two such Planners solving in two threads at once give the results of solving alone."""
+    first, second = (Planner(planner_robot(), intervals=M, share_builds=True) for _ in range(2))
+    problems = [example("6_1_ftl_deviation.yaml", f"lambda2={value}").problem for value in (20, 80)]
+    built = [planner.built_nlp(problems[0]) for planner in (first, second)]
+    assert first.model is second.model and built[0].ocp is built[1].ocp
+    assert built[0].cold is not built[1].cold and built[0].monitor is not built[1].monitor
+    unshared = Planner(planner_robot(), intervals=M)
+    assert unshared.model is not first.model
+    assert unshared.built_nlp(problems[0]).ocp is not built[0].ocp
+    alone = [unshared.solve(problem) for problem in problems]
+    together = [None, None]
+
+    def solve(i):
+        together[i] = (first, second)[i].solve(problems[i])
+    threads = [threading.Thread(target=solve, args=(i,)) for i in range(2)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    for mine, reference in zip(together, alone):
+        assert mine.status == PlanStatus.SUCCEEDED, mine.message
+        assert mine.iterations == reference.iterations
+        np.testing.assert_allclose(mine.controls, reference.controls, rtol=0, atol=1e-12)
 
 
 def test_a_reference_that_is_not_follow_the_leader_is_an_invalid_request(planner):

@@ -1,12 +1,13 @@
 """CTCR equilibrium model of the paper's section 2 (eqs. 2-7) and the FTL curve (13)-(14).
 
 No ROS here. ``load_robot`` reads a robot YAML (SI units), ``KinematicsModel`` builds the
-discretised BVP residual and the forward kinematics, ``FollowTheLeaderCurve`` the reference curve.
+discretised BVP residual and the forward kinematics (``shared_model``: one per process, robot and
+options), ``FollowTheLeaderCurve`` the reference curve.
 """
 
 from .ftl import FollowTheLeaderCurve
-from .kinematics import Backbone, KinematicsError, KinematicsModel
+from .kinematics import Backbone, KinematicsError, KinematicsModel, shared_model
 from .robot import Robot, Tube, load_robot
 
 __all__ = ["Tube", "Robot", "load_robot", "KinematicsModel", "Backbone", "KinematicsError",
-           "FollowTheLeaderCurve"]
+           "shared_model", "FollowTheLeaderCurve"]

@@ -22,6 +22,7 @@ Measured (test_kinematics_reference, bench/fk.py): tip error ~ h^4 (observed ord
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import casadi as ca
@@ -276,3 +277,19 @@ class KinematicsModel:
         dX = -np.linalg.solve(gX, gy)
         last = (self.n_nodes - 1) * self.nx
         return dX[last:last + 3, :]
+
+
+@functools.lru_cache(maxsize=16)
+def shared_model(robot: Robot, intervals_per_segment: int = 1, substeps: int = 8,
+                 tol: float = 1e-12, max_iter: int = 25) -> KinematicsModel:
+    """The process's one :class:`KinematicsModel` of ``robot`` (a frozen, hashable Robot) with
+    these options, built on first use (at most 16 are kept, least recently used dropped).
+
+    Safe to share between nodes and threads: a built model is never modified (its CasADi
+    Functions and numbers are fixed at construction), and CasADi evaluates one Function from
+    several threads at once, each call with its own work memory (the pinned wheel is built with
+    CASADI_WITH_THREAD and CASADI_WITH_THREADSAFE_SYMBOLICS; test_kinematics checks concurrent
+    solves against serial ones). sim_node and planner_node take their models from here, so the
+    nodes of one process (composed, or the in-process tests) build each model once.
+    """
+    return KinematicsModel(robot, intervals_per_segment, substeps, tol, max_iter)

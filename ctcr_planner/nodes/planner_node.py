@@ -29,6 +29,9 @@ is piecewise linear, eq. 18), the last point velocity 0: a driver holding each p
 until the next (zero-order hold, as sim_node) passes through every planned y(t_k).
 
 Solvers are cached per m: the default m's (parameter intervals) and the last one used, at most.
+Their model and transcriptions come from the process-wide caches (``Planner(share_builds=True)``):
+a planner node started next to another of the same robot in one process (composed, or the
+in-process tests) builds only its IPOPT instances.
 """
 
 from __future__ import annotations
@@ -361,7 +364,7 @@ class PlannerNode(Node):
         MB, and m may be anything up to MAX_INTERVALS."""
         planner = self._planners.get(intervals)
         if planner is None:
-            planner = Planner(self.robot, intervals=intervals)
+            planner = Planner(self.robot, intervals=intervals, share_builds=True)
         keep = {self._parameter("intervals"), intervals}
         self._planners = {m: p for m, p in self._planners.items() if m in keep}
         self._planners[intervals] = planner

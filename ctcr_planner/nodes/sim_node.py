@@ -29,7 +29,7 @@ from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
-from ctcr_planner.model import KinematicsError, KinematicsModel, load_robot
+from ctcr_planner.model import KinematicsError, load_robot, shared_model
 from ctcr_planner.model.joints import (clamp_joints, controls_to_joints, joint_names,
                                        joints_to_controls, order_by_name)
 from ctcr_planner.msg import ExecutionStatus
@@ -161,7 +161,7 @@ class SimNode(Node):
         value = self._parameter
         self.robot = load_robot(resolve_robot_file(value("robot_file")))
         self.n_tubes = self.robot.n_tubes
-        self.model = KinematicsModel(self.robot)
+        self.model = shared_model(self.robot)   # one per process and robot (composed nodes)
         self.frame_id = value("frame_id")
         self.step = 1.0 / value("rate_hz")
         self.joints = self._initial_joints(value("initial_controls"))

@@ -37,6 +37,7 @@ parameter value must be an FTL configuration; ``validate_problem`` checks it bef
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import casadi as ca
@@ -342,3 +343,17 @@ class TranscribedOcp:
                                    *([zero] * max(0, m - k - 1))))
         H_z = ca.vertcat(*rows)
         return ca.diagcat(H_z, ca.diagcat(*Hvv))
+
+
+@functools.lru_cache(maxsize=4)
+def shared_transcription(model: KinematicsModel, intervals: int,
+                         volume_measure: VolumeMeasure) -> TranscribedOcp:
+    """The process's one :class:`TranscribedOcp` of ``model`` (by identity: take it from
+    ``shared_model``), m = ``intervals`` and the J2 measure, built on first use; at most 4 are
+    kept (each holds tens of MB of CasADi Functions), least recently used dropped.
+
+    A transcription is never modified after construction: the IPOPT instances built on it (one
+    set per :class:`~ctcr_planner.ocp.planner.Planner`) only evaluate its Functions, which CasADi
+    allows from several threads at once (see ``shared_model``).
+    """
+    return TranscribedOcp(model, intervals, VolumeMeasure(volume_measure))
