@@ -12,12 +12,16 @@
    derivatives of ``TranscribedOcp`` (build and solve time).
 4. Overhead of the per-iteration callback.
 5. Build and cold solve time against m = 5, 10, 20, 40, 80.
+6. Shared builds (``Planner(share_builds=True)``): a further Planner against one built on its
+   own, and two requests solved by two such Planners in two threads against the same two solves
+   one after the other (CasADi releases the GIL while it evaluates and IPOPT runs).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -204,6 +208,50 @@ def scaling(intervals):
               f"{result.objective:10.5f} {result.status.name}")
 
 
+def build_planner(example, share_builds: bool):
+    """A new Planner of ``example`` with its NLP built (the CPU a node pays at start-up)."""
+    planner = Planner(example.robot, example.intervals, share_builds=share_builds)
+    planner.built_nlp(example.problem)
+    return planner
+
+
+def solve_in_threads(pairs):
+    """Solve each (planner, problem) pair in its own thread, all at once: (results, wall time)."""
+    pairs = list(pairs)
+    results = [None] * len(pairs)
+
+    def solve(i):
+        results[i] = pairs[i][0].solve(pairs[i][1])
+    threads = [threading.Thread(target=solve, args=(i,)) for i in range(len(pairs))]
+    tic = time.perf_counter()
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    return results, time.perf_counter() - tic
+
+
+def shared_builds():
+    print("shared builds (m = 10): CPU of a new Planner with its NLP; two solves in threads")
+    for path, weight in ((DEVIATION, "lambda2=50"), (SWEPT, "lambda2=5")):
+        example = load_example(path, [weight])
+        build_planner(example, share_builds=True)   # fills the process-wide caches
+        tic = time.process_time()
+        own = build_planner(example, share_builds=False)
+        alone = time.process_time() - tic
+        tic = time.process_time()
+        further = build_planner(example, share_builds=True)
+        shared = time.process_time() - tic
+        print(f"  {path.stem}: own build {alone:.3f} s, further shared Planner {shared:.3f} s, "
+              f"ratio {alone / shared:.0f}x")
+        problems = [example.problem, load_example(path, [weight, "target_position=[-0.5, 0.2, 1.0]"]).problem]
+        serial = sum(timed(own.solve, problem)[1] for problem in problems)
+        results, parallel = solve_in_threads(zip((own, further), problems))
+        assert all(result.status.has_plan for result in results), [r.message for r in results]
+        print(f"    two solves: one after the other {serial:.3f} s, in two threads {parallel:.3f} s, "
+              f"ratio {serial / parallel:.2f}x")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="skip the baseline and large m")
@@ -215,6 +263,7 @@ def main(argv=None):
         derivative_strategies()
     callback_overhead()
     scaling([5, 10, 20] if args.quick else [5, 10, 20, 40, 80])
+    shared_builds()
 
 
 if __name__ == "__main__":
