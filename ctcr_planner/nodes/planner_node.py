@@ -31,7 +31,8 @@ until the next (zero-order hold, as sim_node) passes through every planned y(t_k
 Solvers are cached per m: the default m's (parameter intervals) and the last one used, at most.
 Their model and transcriptions come from the process-wide caches (``Planner(share_builds=True)``):
 a planner node started next to another of the same robot in one process (composed, or the
-in-process tests) builds only its IPOPT instances.
+in-process tests) builds only its IPOPT instances. Memory: a transcription takes 10-55 MB (m up
+to 200); the cached planners hold at most 4 and the process-wide cache keeps the last 4.
 """
 
 from __future__ import annotations
