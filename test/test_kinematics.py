@@ -356,6 +356,7 @@ def test_the_casadi_build_evaluates_functions_from_several_threads():
 def test_a_shared_model_is_one_per_robot_and_options_and_solves_from_threads_as_alone(robot):
     model = shared_model(robot)
     assert shared_model(load_robot(ROBOTS / "table1.yaml")) is model   # equal robots, one model
+    assert shared_model(robot, substeps=8) is model is shared_model(robot, 1, 8)   # defaults given
     assert shared_model(robot, substeps=4) is not model
     assert (model.substeps, shared_model(robot, substeps=4).substeps) == (8, 4)
     rng = np.random.default_rng(3)

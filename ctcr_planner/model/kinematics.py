@@ -279,7 +279,6 @@ class KinematicsModel:
         return dX[last:last + 3, :]
 
 
-@functools.lru_cache(maxsize=16)
 def shared_model(robot: Robot, intervals_per_segment: int = 1, substeps: int = 8,
                  tol: float = 1e-12, max_iter: int = 25) -> KinematicsModel:
     """The process's one :class:`KinematicsModel` of ``robot`` (a frozen, hashable Robot) with
@@ -292,4 +291,11 @@ def shared_model(robot: Robot, intervals_per_segment: int = 1, substeps: int = 8
     solves against serial ones). sim_node and planner_node take their models from here, so the
     nodes of one process (composed, or the in-process tests) build each model once.
     """
-    return KinematicsModel(robot, intervals_per_segment, substeps, tol, max_iter)
+    return _cached_model(robot, intervals_per_segment, substeps, tol, max_iter)
+
+
+@functools.lru_cache(maxsize=16)
+def _cached_model(*arguments) -> KinematicsModel:
+    """The cache behind :func:`shared_model`, keyed by all its arguments in order (so that a
+    default and the same value given by keyword are one key)."""
+    return KinematicsModel(*arguments)

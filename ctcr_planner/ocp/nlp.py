@@ -345,7 +345,6 @@ class TranscribedOcp:
         return ca.diagcat(H_z, ca.diagcat(*Hvv))
 
 
-@functools.lru_cache(maxsize=4)
 def shared_transcription(model: KinematicsModel, intervals: int,
                          volume_measure: VolumeMeasure) -> TranscribedOcp:
     """The process's one :class:`TranscribedOcp` of ``model`` (by identity: take it from
@@ -356,4 +355,11 @@ def shared_transcription(model: KinematicsModel, intervals: int,
     set per :class:`~ctcr_planner.ocp.planner.Planner`) only evaluate its Functions, which CasADi
     allows from several threads at once (see ``shared_model``).
     """
-    return TranscribedOcp(model, intervals, VolumeMeasure(volume_measure))
+    return _cached_transcription(model, int(intervals), VolumeMeasure(volume_measure))
+
+
+@functools.lru_cache(maxsize=4)
+def _cached_transcription(model: KinematicsModel, intervals: int,
+                          volume_measure: VolumeMeasure) -> TranscribedOcp:
+    """The cache behind :func:`shared_transcription`, keyed by normalised arguments."""
+    return TranscribedOcp(model, intervals, volume_measure)
