@@ -279,11 +279,11 @@ STAGES = {
 }
 
 
-def interrupt(demo: DemoProcess, signum: int, repeat: int = 1) -> int:
-    """Send ``signum`` ``repeat`` times (0.1 s apart: Ctrl-C pressed again while it stops); the
-    demo's exit status."""
+def interrupt(demo: DemoProcess, *signums: int) -> int:
+    """Send the signals in turn, 0.1 s apart (the later ones arrive while the demo stops, like
+    Ctrl-C pressed again); the demo's exit status."""
     try:
-        for _ in range(repeat):
+        for signum in signums:
             os.kill(demo.process.pid, signum)
             time.sleep(0.1)
         return demo.finish(timeout=60)
@@ -309,17 +309,13 @@ def assert_interrupted_cleanly(demo: DemoProcess, status: int, signum: int, bag:
             assert messages.get("/plan_request"), sorted(messages)
 
 
-# SIGINT during the execution, pressed three times (Ctrl-C again while the demo stops), is the
-# busy-domain test's first demo (test_a_busy_domain_is_refused).
-@pytest.mark.parametrize("stage,signum", [("domain probe", signal.SIGINT),
-                                          ("startup", signal.SIGINT),
-                                          ("waiting for nodes", signal.SIGINT),
-                                          ("solve", signal.SIGINT),
-                                          ("execution", signal.SIGTERM)],
-                         ids=["probe", "startup", "waiting", "solve", "sigterm"])
+# The execution stage is the busy-domain test's first demo (test_a_busy_domain_is_refused):
+# SIGTERM, then SIGINT twice while it stops (Ctrl-C pressed again).
+@pytest.mark.parametrize("stage", ["domain probe", "startup", "waiting for nodes", "solve"],
+                         ids=["probe", "startup", "waiting", "solve"])
 def test_a_signal_at_any_stage_leaves_no_process_and_a_readable_bag(tmp_path, demo_env, stage,
-                                                                     signum, demo_domains):
-    """Interrupted at ``stage``, the demo stops every node itself and exits 128 + signal
+                                                                     demo_domains):
+    """Interrupted by SIGINT at ``stage``, the demo stops every node itself and exits 128 + signal
     (assert_interrupted_cleanly)."""
     demo = DemoProcess(demo_args(tmp_path, demo_domains.next(), "--no-plots"), demo_env)
     try:
@@ -327,8 +323,8 @@ def test_a_signal_at_any_stage_leaves_no_process_and_a_readable_bag(tmp_path, de
     except BaseException:
         demo.kill()
         raise
-    status = interrupt(demo, signum)
-    assert_interrupted_cleanly(demo, status, signum, tmp_path / "run" / "bag", stage)
+    status = interrupt(demo, signal.SIGINT)
+    assert_interrupted_cleanly(demo, status, signal.SIGINT, tmp_path / "run" / "bag", stage)
 
 
 def test_an_unreachable_target_fails_with_a_clear_message(tmp_path, demo_domains, demo_env):
@@ -368,8 +364,9 @@ def test_the_readme_command_sets_up_and_runs_the_demo_verb():
 def test_a_busy_domain_is_refused(tmp_path, demo_env, demo_domains):
     """--domain-id of a domain with nodes on it (another demo's) is refused: at once if discovery
     shows them within the initial probe, else before the request goes out (it then stops the
-    nodes it started); the other demo carries on, and Ctrl-C pressed three times then stops it
-    cleanly in its execution stage (the SIGINT execution case of the signal test above)."""
+    nodes it started); the other demo carries on, and SIGTERM, then SIGINT twice while it stops,
+    stop it cleanly in its execution stage (the execution case of the signal test above): the
+    first signal decides the exit status."""
     first = DemoProcess(["--short", "--duration", "30", "--no-plots", "--out", str(tmp_path / "a"),
                          "--domain-id", str(demo_domains.next())], demo_env)
     try:
@@ -387,8 +384,9 @@ def test_a_busy_domain_is_refused(tmp_path, demo_env, demo_domains):
     except BaseException:
         first.kill()
         raise
-    status = interrupt(first, signal.SIGINT, repeat=3)
-    assert_interrupted_cleanly(first, status, signal.SIGINT, tmp_path / "a" / "bag", "execution")
+    status = interrupt(first, signal.SIGTERM, signal.SIGINT, signal.SIGINT)
+    assert_interrupted_cleanly(first, status, signal.SIGTERM, tmp_path / "a" / "bag", "execution")
+    assert "second stop signal: " in first.output, first.output   # it hurried, the bag is whole
 
 
 def test_bad_options_fail_before_starting_anything(tmp_path, demo_env, demo_domains):
