@@ -1,11 +1,11 @@
 """Planner: the section 6 examples' properties, verification, warm start, time limit, callback."""
 
 import dataclasses
-import threading
 
 import casadi as ca
 import numpy as np
 import pytest
+from test_kinematics import run_in_threads
 
 from ctcr_planner.model import FollowTheLeaderCurve, KinematicsError
 from ctcr_planner.ocp import Planner, PlanStatus
@@ -131,11 +131,7 @@ def test_planners_sharing_builds_share_the_transcription_and_solve_at_once_as_al
 
     def solve(i):
         together[i] = (first, second)[i].solve(problems[i])
-    threads = [threading.Thread(target=solve, args=(i,)) for i in range(2)]
-    for thread in threads:
-        thread.start()
-    for thread in threads:
-        thread.join()
+    run_in_threads(solve, count=2)
     for mine, reference in zip(together, alone):
         assert mine.status == PlanStatus.SUCCEEDED, mine.message
         assert mine.iterations == reference.iterations
