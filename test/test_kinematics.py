@@ -22,7 +22,7 @@ def robot():
 
 @pytest.fixture(scope="module")
 def model(robot):
-    return KinematicsModel(robot)
+    return shared_model(robot)
 
 
 def rotation_matrix(q):
@@ -134,7 +134,7 @@ def test_directors_are_the_paper_convention(model):
 # ---- zero-length segments and tube counts ----------------------------------------------------
 
 def test_zero_length_outer_segment_equals_robot_without_that_tube(model):
-    two = KinematicsModel(load_robot(ROBOTS / "two_tubes.yaml"))
+    two = shared_model(load_robot(ROBOTS / "two_tubes.yaml"))
     y3 = np.array([0.05, 0.07, 0.0, 0.3, 2.1, -1.0])
     b3, b2 = model.solve(y3), two.solve(np.array([0.05, 0.07, 0.3, 2.1]))
     assert np.abs(b3.tip_position - b2.tip_position).max() < 1e-13
@@ -150,7 +150,7 @@ def test_only_innermost_tube_extended_is_a_single_arc(robot, model):
 
 @pytest.mark.parametrize("name", ["one_tube", "two_tubes", "table1", "four_tubes"])
 def test_all_tube_counts_build_and_solve(name):
-    m = KinematicsModel(load_robot(ROBOTS / f"{name}.yaml"))
+    m = shared_model(load_robot(ROBOTS / f"{name}.yaml"))
     n = m.n_tubes
     y = np.concatenate([np.full(n, 0.03), np.linspace(0.1, 2.0, n)])
     b = m.solve(y)

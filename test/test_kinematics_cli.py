@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ctcr_planner.model import KinematicsModel, load_robot
+from ctcr_planner.model import load_robot, shared_model
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -27,7 +27,7 @@ def test_fk_prints_tip_pose_and_backbone(tmp_path, cli):
     proc = cli("fk", configs_file(tmp_path, configs))
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
-    model = KinematicsModel(load_robot(ROOT / "config" / "robots" / "table1.yaml"))
+    model = shared_model(load_robot(ROOT / "config" / "robots" / "table1.yaml"))
     assert len(out) == 2
     for c, o in zip(configs, out):
         b = model.solve(c["L"] + c["theta"])

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ctcr_planner.model import KinematicsModel, load_robot
+from ctcr_planner.model import KinematicsModel, load_robot, shared_model
 from reference_bvp import reference_solve
 
 ROBOTS = Path(__file__).resolve().parents[1] / "config" / "robots"
@@ -42,7 +42,7 @@ def assert_matches_reference(model, y, tol=1e-6):
 
 @pytest.fixture(scope="module")
 def table1_model():
-    return KinematicsModel(load_robot(ROBOTS / "table1.yaml"))
+    return shared_model(load_robot(ROBOTS / "table1.yaml"))
 
 
 def test_table1_random_configurations_match_reference(table1_model):
@@ -58,7 +58,7 @@ def test_paper_initial_configuration_matches_reference(table1_model):
 
 @pytest.mark.parametrize("name, count", [("one_tube", 3), ("two_tubes", 5), ("four_tubes", 5)])
 def test_other_tube_counts_match_reference(name, count):
-    model = KinematicsModel(load_robot(ROBOTS / f"{name}.yaml"))
+    model = shared_model(load_robot(ROBOTS / f"{name}.yaml"))
     errors = [assert_matches_reference(model, y)
               for y in random_configs(model.robot, count, seed=11, l_range=(0.015, 0.05))]
     print(f"\n{name}: max tip error vs scipy {max(errors):.2e} m")

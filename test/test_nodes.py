@@ -21,7 +21,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
-from ctcr_planner.model import KinematicsModel, load_robot
+from ctcr_planner.model import load_robot, shared_model
 from ctcr_planner.model.joints import (clamp_joints, controls_to_joints, joint_names,
                                        joints_to_controls, order_by_name)
 from ctcr_planner.demo import resolve_example
@@ -258,7 +258,7 @@ def straight_path(start, end, poses: int = 10, tangent=(0.0, 0.0, 1.0)) -> Path:
 def test_target_path_gives_a_path_tracking_plan(ros):
     """6.2-like: the tip follows the straight line from its initial point to r_tar."""
     robot = load_robot(resolve_robot_file("robots/table1.yaml"))
-    start = KinematicsModel(robot).solve(PAPER_INITIAL_CONTROLS)
+    start = shared_model(robot).solve(PAPER_INITIAL_CONTROLS)
     end = np.array([-0.001, 0.012, 0.078])
     graph = Graph(ros, planner=[Parameter("lambda0", value=5.0), Parameter("lambda2", value=0.0),
                                 Parameter("lambda_orientation", value=0.1)])
@@ -282,7 +282,7 @@ def test_path_orientations_are_read_only_with_an_orientation_weight(ros):
     path is position only and its orientations (here not even unit quaternions) are not read."""
     graph = Graph(ros, planner=[Parameter("lambda2", value=0.0)])
     graph.wait_for_joint_state()
-    path = straight_path(KinematicsModel(graph.planner.robot).solve(PAPER_INITIAL_CONTROLS)
+    path = straight_path(shared_model(graph.planner.robot).solve(PAPER_INITIAL_CONTROLS)
                          .tip_position, [-0.001, 0.012, 0.078], poses=4)
     for stamped in path.poses:
         stamped.pose.orientation = Quaternion(x=0.0, y=0.0, z=0.0, w=0.0)

@@ -4,12 +4,12 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from ctcr_planner.model import KinematicsModel, load_robot
+from ctcr_planner.model import load_robot, shared_model
 from ctcr_planner.ocp import VolumeMeasure
-from ctcr_planner.ocp.nlp import TranscribedOcp
+from ctcr_planner.ocp.nlp import TranscribedOcp, shared_transcription
 
 ROBOT = load_robot("config/robots/table1.yaml")
-MODEL = KinematicsModel(ROBOT, intervals_per_segment=1, substeps=4)
+MODEL = shared_model(ROBOT, intervals_per_segment=1, substeps=4)
 Y_FTL = np.array([0.04, 0.06, 0.05, 0.5, 0.5 + np.pi, 0.5 + np.pi])
 
 
@@ -41,7 +41,7 @@ def central_differences(fun, w, h):
 @pytest.fixture(scope="module", params=[VolumeMeasure.FTL_DEVIATION, VolumeMeasure.SWEPT_AREA],
                 ids=["ftl_deviation", "swept_area"])
 def ocp(request):
-    return TranscribedOcp(MODEL, 2, request.param)
+    return shared_transcription(MODEL, 2, request.param)
 
 
 def test_gradient_matches_finite_differences(ocp):
@@ -65,11 +65,10 @@ def test_lagrangian_hessian_matches_finite_differences_of_the_gradient(ocp):
     rng = np.random.default_rng(3)
     w, p = random_point(ocp, rng)
     lam_f, lam_g = 0.7, rng.standard_normal(ocp.n_g)
-    grad_f, jac_g = ocp.derivatives["grad_f"], ocp.derivatives["jac_g"]
-
-    def lagrangian_gradient(x):
-        return (lam_f * np.asarray(grad_f(x, p)[1]).ravel()
-                + np.asarray(ca.DM(jac_g(x, p)[1])).T @ lam_g)
+    x = ca.MX.sym("x", w.size)
+    _, grad = ocp.derivatives["grad_f"](x, p)
+    _, jac = ocp.derivatives["jac_g"](x, p)
+    lagrangian_gradient = ca.Function("lagrangian_gradient", [x], [lam_f * grad + jac.T @ lam_g])
 
     upper = np.asarray(ca.DM(ocp.derivatives["hess_lag"](w, p, lam_f, lam_g)))
     exact = upper + np.triu(upper, 1).T

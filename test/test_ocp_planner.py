@@ -28,7 +28,7 @@ def planner_robot():
 
 @pytest.fixture(scope="module")
 def planner():
-    return Planner(planner_robot(), intervals=M)
+    return Planner(planner_robot(), intervals=M, share_builds=True)
 
 
 def solve_sweep(planner, name, key, values):
@@ -97,7 +97,7 @@ def independent_J2(result, reference, unit):
 
 def test_one_built_solver_serves_any_ftl_reference():
     """y_FTL is an NLP parameter: new references re-use the built NLP and change J2 as (13) says."""
-    fresh = Planner(planner_robot(), intervals=M)
+    fresh = Planner(planner_robot(), intervals=M, share_builds=True)
     references = {"paper": None, "rotated": "[0.9, 4.041592653589793, 4.041592653589793, 0.4, 0.6, 0.5]",
                   "longer": "[0.5, 3.641592653589793, 0.5, 0.9, 0.3, 0.4]"}
     results = {}
@@ -228,7 +228,7 @@ def test_opposite_consecutive_path_tangents_are_an_invalid_request():
     """n_path = +e3 then -e3 interpolates through 0 at the time node t = 1/2 (m = 2)."""
     base = example("6_2_straight_line.yaml").problem
     problem = dataclasses.replace(base, path_tangents=np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]))
-    result = Planner(planner_robot(), intervals=2).solve(problem)
+    result = Planner(planner_robot(), intervals=2, share_builds=True).solve(problem)
     assert result.status == PlanStatus.INVALID_REQUEST
     assert "path_tangents" in result.message and "opposite" in result.message
 

@@ -98,13 +98,16 @@ def test_rate_regularisation_scales_lengths_by_the_unit():
 
 
 def test_load_example_builds_the_kinematics_model_once_per_robot(monkeypatch):
-    from ctcr_planner.ocp import examples
+    """Its model is the shared one of the planner's options: a sharing Planner reuses it."""
+    from ctcr_planner.model import kinematics
+    from ctcr_planner.ocp import Planner, examples
 
-    examples.load_example("config/examples/6_3_reorient.yaml")
+    first = examples.load_example("config/examples/6_3_reorient.yaml")
 
     def no_new_model(*args, **kwargs):
         raise AssertionError("load_example built another KinematicsModel for the same robot")
 
-    monkeypatch.setattr(examples, "KinematicsModel", no_new_model)
+    monkeypatch.setattr(kinematics, "KinematicsModel", no_new_model)
     again = examples.load_example("config/examples/6_1_ftl_deviation.yaml", ["lambda2=50"])
     assert again.problem.weights.lambda2 == 50
+    Planner(first.robot, intervals=2, share_builds=True)   # takes that model: builds none

@@ -96,12 +96,12 @@ def tangent_target(data: PlanData) -> np.ndarray | None:
 
 def tip_tangent_angles(result, robot_file, target: np.ndarray) -> np.ndarray:
     """Angle [rad] between the tip tangent d3(y(t_k)) and ``target`` at every time node."""
-    from ctcr_planner.model import KinematicsError, KinematicsModel, load_robot
+    from ctcr_planner.model import KinematicsError, load_robot, shared_model
 
     robot = load_robot(robot_file)
     if robot.n_tubes != result.n_tubes:
         raise BagError(f"robot {robot_file} has {robot.n_tubes} tubes, the plan {result.n_tubes}")
-    model = KinematicsModel(robot)
+    model = shared_model(robot)
     _, lengths, rotations = controls(result)
     angles = []
     for L, theta in zip(lengths, rotations):

@@ -32,7 +32,6 @@ lambda0..lambda3 and lambda address ``weights``.
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,7 +39,7 @@ import numpy as np
 import yaml
 
 from ctcr_planner.config import examples_dir
-from ctcr_planner.model import KinematicsError, KinematicsModel, Robot, load_robot
+from ctcr_planner.model import KinematicsError, KinematicsModel, Robot, load_robot, shared_model
 
 from .problem import InvalidProblem, OrientationMode, PlanProblem, VolumeMeasure, Weights
 
@@ -149,14 +148,13 @@ def load_example(path, overrides=(), model: KinematicsModel | None = None) -> Ex
     return Example(path.stem, robot, int(data.get("intervals", 10)), problem, data)
 
 
-@functools.lru_cache(maxsize=8)
 def _default_model(robot: Robot) -> KinematicsModel:
-    """The planner's default discretisation of ``robot`` (for initial_tip), built once per robot
-    (Robot is frozen, so equal robot files share a model; KinematicsModel.solve keeps no state)."""
+    """The planner's default discretisation of ``robot`` (for initial_tip), from the process-wide
+    cache :func:`~ctcr_planner.model.shared_model`: the model of a Planner that shares its builds."""
     from .planner import PlannerOptions
     options = PlannerOptions()
-    return KinematicsModel(robot, intervals_per_segment=options.intervals_per_segment,
-                           substeps=options.substeps)
+    return shared_model(robot, intervals_per_segment=options.intervals_per_segment,
+                        substeps=options.substeps)
 
 
 def _one_line(exc: Exception) -> str:
