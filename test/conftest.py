@@ -28,6 +28,11 @@ from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor  # noq
 
 from ctcr_planner.demo import localhost_discovery  # noqa: E402
 
+# Upper bound [s] of a wait for something that should happen (a message, a match, a state): the
+# wait ends as soon as it happens, so the bound only matters when a test fails. Generous, because
+# the suite runs three workers on two shared cores (steal time up to 38 % seen).
+WAIT_TIMEOUT = 30.0
+
 
 class RosHarness:
     """One rclpy context, one executor, and the nodes of one test."""
@@ -47,7 +52,7 @@ class RosHarness:
         """Create a plain node in this context and add it to the executor."""
         return self.add(rclpy.create_node(name, context=self.context, **kwargs))
 
-    def spin_until(self, condition: Callable[[], bool], timeout: float = 5.0) -> bool:
+    def spin_until(self, condition: Callable[[], bool], timeout: float = WAIT_TIMEOUT) -> bool:
         """Spin the executor until ``condition()`` holds or ``timeout`` seconds pass."""
         deadline = time.monotonic() + timeout
         while not condition():
@@ -60,7 +65,8 @@ class RosHarness:
         """Spin the executor for ``duration`` seconds."""
         self.spin_until(lambda: False, timeout=duration)
 
-    def wait_for_subscribers(self, publisher, count: int = 1, timeout: float = 5.0) -> bool:
+    def wait_for_subscribers(self, publisher, count: int = 1,
+                             timeout: float = WAIT_TIMEOUT) -> bool:
         """Spin until ``publisher`` is matched by at least ``count`` subscriptions."""
         return self.spin_until(lambda: publisher.get_subscription_count() >= count, timeout)
 

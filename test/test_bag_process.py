@@ -45,7 +45,7 @@ def start_recorder(bag, env, log_path, **params):
 def publish_into_recorder(ros, process, log_path, count: int) -> None:
     """Publish ``count`` numbered messages once the recorder subscribes, then let them arrive."""
     pub = ros.node("source").create_publisher(String, TOPIC, 1000)
-    assert ros.wait_for_subscribers(pub, timeout=30), \
+    assert ros.wait_for_subscribers(pub), \
         f"recorder never subscribed: {log_path.read_text()}"
     deadline = time.monotonic() + 10
     while f"recording {TOPIC}" not in log_path.read_text() and time.monotonic() < deadline:

@@ -72,7 +72,7 @@ def _play(ros, bag, sink_topics, **options):
     sink = RawSink(ros.node("sink"), sink_topics)
     replayer = BagReplayer(ros.node("replay"), bag, **options)
     replayer.start()
-    assert ros.spin_until(replayer.done.is_set, timeout=20)
+    assert ros.spin_until(replayer.done.is_set)
     ros.spin_until(lambda: sink.count >= replayer.published, timeout=2)
     replayer.stop()
     return recorded, sink, replayer
@@ -107,7 +107,7 @@ def test_replay_topic_filter_and_start_offset(ros, traffic_bag):
 def test_replay_republishes_latched_topics_latched(ros, small_bag):
     replayer = BagReplayer(ros.node("replay"), small_bag, topics=["/plan_result"])
     replayer.start()
-    assert ros.spin_until(replayer.done.is_set, timeout=10)
+    assert ros.spin_until(replayer.done.is_set)
     late = RawSink(ros.node("late"), ["/plan_result"])   # joins after playback
     assert ros.spin_until(lambda: late.count == 1)
 

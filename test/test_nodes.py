@@ -13,6 +13,7 @@ from collections import defaultdict
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Duration
+from conftest import WAIT_TIMEOUT
 from geometry_msgs.msg import PoseStamped, Quaternion
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import ParameterDescriptor
@@ -104,19 +105,19 @@ class Graph:
         self._taken += 1
         return results[taken]
 
-    def latest(self, topic: str, timeout: float = 5.0):
+    def latest(self, topic: str, timeout: float = WAIT_TIMEOUT):
         """The last message received on ``topic`` (waits for one)."""
         assert self.ros.spin_until(lambda: self.received[topic], timeout), f"nothing on {topic}"
         return self.received[topic][-1]
 
-    def after_now(self, topic: str, timeout: float = 5.0):
+    def after_now(self, topic: str, timeout: float = WAIT_TIMEOUT):
         """A message on ``topic`` published after the ones queued now (two more, to be sure)."""
         messages = self.received[topic]
         count = len(messages)
         assert self.ros.spin_until(lambda: len(messages) > count + 1, timeout), f"nothing on {topic}"
         return messages[-1]
 
-    def wait_for_state(self, state: int, timeout: float = 10.0) -> ExecutionStatus:
+    def wait_for_state(self, state: int, timeout: float = WAIT_TIMEOUT) -> ExecutionStatus:
         statuses = self.received["execution_status"]
         assert self.ros.spin_until(lambda: statuses and statuses[-1].state == state, timeout), \
             f"execution_status never {state}: {[(s.state, s.message) for s in statuses]}"
@@ -450,7 +451,7 @@ def test_every_bad_input_gets_its_error_and_the_next_request_succeeds(ros):
     tilted.pose.orientation.w = 0.0
     for topic, msg, words in bad_plan_inputs() + [("target_pose", tilted, "unit quaternion")]:
         graph.publish(topic, msg)
-        result = graph.next_result(timeout=5.0)
+        result = graph.next_result()
         assert result.status == PlanResult.STATUS_INVALID_REQUEST, (topic, result.message)
         assert words in result.message.lower(), (topic, result.message)
         assert not result.points
@@ -475,7 +476,7 @@ def test_the_initial_condition_is_the_last_good_joint_state(ros):
         joint_pub.publish(ignored)
     ros.spin_for(0.2)
     graph.publish("target_pose", pose(TARGET_6_1))
-    result = graph.next_result(timeout=5.0)
+    result = graph.next_result()
     assert result.status == PlanResult.STATUS_INVALID_REQUEST
     assert "no joint_states" in result.message
 
