@@ -612,6 +612,7 @@ def test_a_stop_signal_while_a_node_is_constructed_lets_it_finish_and_clean_up()
             events.append("destroyed")
             return super().destroy_node()
 
+    before = signal.getsignal(signal.SIGINT)   # SIG_IGN if the suite was started in the background
     assert run_node(Starting, "usage", args=["starting"]) == 0
     assert events == ["constructed", "destroyed"]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler   # restored
+    assert signal.getsignal(signal.SIGINT) is before   # restored
