@@ -3,8 +3,9 @@
 Every test that asks for the ``ros`` fixture gets its own rclpy context, one executor holding all
 of its nodes, and a clean teardown (executor shut down, every node destroyed, context shut down
 and destroyed, so no DDS participant or thread survives the test). Discovery is switched off
-(``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF``): nodes of one context talk to each other, but nothing
-crosses to other contexts or other processes on the machine. Tests that start separate processes
+(``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF``, whatever the user's environment says): nodes of one
+context talk to each other, but nothing crosses to other contexts or other processes on the
+machine. Tests that start separate processes
 use ``ros_domain`` or ``demo_domains`` instead (localhost discovery on domain ids of their own
 xdist worker, see DOMAIN_SLOTS).
 """
@@ -18,8 +19,18 @@ from collections.abc import Callable
 
 import pytest
 
+
+def isolate_in_process_contexts(environ) -> None:
+    """No discovery for the rclpy contexts of this process (also over a user's own
+    ``export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``: with it, the workers' in-process graphs
+    heard each other and 13 tests failed). OFF also ignores ROS_STATIC_PEERS; the deprecated
+    ROS_LOCALHOST_ONLY is dropped so that rcl does not warn about it."""
+    environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"
+    environ.pop("ROS_LOCALHOST_ONLY", None)
+
+
 # Before any rclpy.init(): isolation of in-process tests, and the ament index of the venv.
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
+isolate_in_process_contexts(os.environ)
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 os.environ.setdefault("MPLBACKEND", "Agg")
 

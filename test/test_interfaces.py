@@ -6,7 +6,7 @@ import os
 import pytest
 from geometry_msgs.msg import PoseStamped
 
-from conftest import make_harness
+from conftest import isolate_in_process_contexts, make_harness
 from ctcr_planner.msg import ControlPoint, PlanProgress, PlanRequest, PlanResult, RecordingStatus
 from ctcr_planner.srv import ComputePlan
 
@@ -137,6 +137,16 @@ def test_other_contexts_are_isolated(ros):
         assert received == []
     finally:
         other.close()
+
+
+def test_in_process_isolation_overrides_the_users_discovery_settings():
+    """A user's exported LOCALHOST range (or the old ROS_LOCALHOST_ONLY) must not reach the
+    in-process contexts (test_other_contexts_are_isolated shows what that isolation means)."""
+    environ = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_LOCALHOST_ONLY": "1",
+               "ROS_STATIC_PEERS": "192.168.0.1"}
+    isolate_in_process_contexts(environ)
+    assert environ == {"ROS_AUTOMATIC_DISCOVERY_RANGE": "OFF", "ROS_STATIC_PEERS": "192.168.0.1"}
+    assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "OFF"
 
 
 def test_harness_teardown_leaks_no_threads():
