@@ -49,3 +49,11 @@ export VIRTUAL_ENV="$CTCR_VENV"
 export PATH="$CTCR_VENV/bin:$PATH"
 export AMENT_PREFIX_PATH="$CTCR_VENV"
 export MPLBACKEND=Agg
+# An RMW the venv does not have (say a user's export RMW_IMPLEMENTATION=rmw_cyclonedds_cpp) makes
+# `import rclpy` exit with status 102; the venv's rmw implementations are in its ament index.
+if [ -n "${RMW_IMPLEMENTATION:-}" ] \
+    && [ ! -e "$CTCR_VENV/share/ament_index/resource_index/rmw_typesupport/$RMW_IMPLEMENTATION" ]; then
+  echo "[env] RMW_IMPLEMENTATION=$RMW_IMPLEMENTATION is not installed in $CTCR_VENV; unset, so its" \
+    "default (rmw_fastrtps_cpp) is used" >&2
+  unset RMW_IMPLEMENTATION
+fi

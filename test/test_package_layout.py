@@ -49,7 +49,6 @@ def test_ros2_run_finds_exactly_one_launcher(executable):
     assert interpreter.parent == Path(sys.prefix) / "bin", f"{path} runs {interpreter}, not the venv's python"
 
 
-
 def test_launchers_console_scripts_and_the_lookup_name_the_same_executables():
     """CMakeLists.txt installs the launchers, setup.py the console scripts, ros2_run.py lists the
     executables: the three must agree (a node added to one place only fails here)."""
@@ -63,3 +62,19 @@ def test_launchers_console_scripts_and_the_lookup_name_the_same_executables():
                if e.group == "console_scripts" and e.name != "ctcr-planner"}
     assert scripts == {f"ctcr-{exe.replace('_', '-')}": f"ctcr_planner.nodes.{exe}:main"
                        for exe in EXECUTABLES}
+
+
+def test_the_environment_drops_an_rmw_implementation_the_venv_lacks():
+    """A user's ``export RMW_IMPLEMENTATION=rmw_cyclonedds_cpp`` would make ``import rclpy`` exit
+    with status 102: scripts/env.sh says so and unsets it; an installed choice is kept."""
+    import os
+    import subprocess
+
+    probe = ("source scripts/env.sh && echo \"rmw=${RMW_IMPLEMENTATION:-}\" && python -c "
+             "'import rclpy; rclpy.init(); print(rclpy.get_rmw_implementation_identifier())'")
+    for chosen, kept in (("rmw_cyclonedds_cpp", ""), ("rmw_fastrtps_cpp", "rmw_fastrtps_cpp")):
+        done = subprocess.run(["bash", "-c", probe], cwd=REPO, capture_output=True, text=True,
+                              env={**os.environ, "RMW_IMPLEMENTATION": chosen}, timeout=120)
+        assert done.returncode == 0, done.stderr
+        assert done.stdout.split() == [f"rmw={kept}", "rmw_fastrtps_cpp"], done.stdout
+        assert (f"RMW_IMPLEMENTATION={chosen} is not installed" in done.stderr) == (not kept)
