@@ -5,11 +5,12 @@ of its nodes, and a clean teardown (executor shut down, every node destroyed, co
 and destroyed, so no DDS participant or thread survives the test). Discovery is switched off
 (``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF``, whatever the user's environment says): nodes of one
 context talk to each other, but nothing crosses to other contexts or other processes on the
-machine. Tests that start separate processes
-use ``ros_domain`` or ``demo_domains`` instead (localhost discovery on domain ids of their own
-xdist worker, see DOMAIN_SLOTS).
+machine. Tests that start separate processes use ``ros_domain`` or ``demo_domains`` instead
+(localhost discovery on domain ids that their worker reserved machine-wide, see
+``reserved_domains``).
 """
 
+import contextlib
 import itertools
 import os
 import subprocess
@@ -18,6 +19,7 @@ import time
 from collections.abc import Callable
 
 import pytest
+from domain_coordinator import domain_id as reserve_domain_id
 
 
 def isolate_in_process_contexts(environ) -> None:
@@ -117,42 +119,26 @@ def ros_any_executor(request):
         harness.close()
 
 
-# ROS domains of the tests that start processes (localhost discovery; ids 0..101 are valid):
-# process tests (``ros_domain``) one id per worker in PROCESS_DOMAINS, demo tests (``demo_domains``)
-# a block of DEMO_BLOCK ids per worker in DEMO_DOMAINS; the two ranges are disjoint, and so are
-# the workers' ids (for up to DOMAIN_SLOTS xdist workers: gwN takes slot N).
-DOMAIN_SLOTS = 25
-PROCESS_DOMAINS = range(1, 1 + DOMAIN_SLOTS)                               # 1..25
+# ROS domains of the tests that start processes (localhost discovery): each worker (or a run
+# without xdist) reserves 1 + DEMO_BLOCK ids for its session with ROS 2's domain_coordinator
+# (ament_cmake_ros), which holds TCP port 32768 + id for each. So the workers of one run, other
+# runs on the machine (another clone, a second user, CI jobs side by side) and other packages'
+# launch tests never share an id: with fixed ids per worker, two runs at once failed 5 and 8 tests.
+# 100 ids (1..100): up to 25 workers in one run (scripts/run_tests.sh caps the count there).
 DEMO_BLOCK = 3
-DEMO_DOMAINS = range(PROCESS_DOMAINS.stop, PROCESS_DOMAINS.stop + DEMO_BLOCK * DOMAIN_SLOTS)  # 26..100
-
-
-def domain_slot(environ=os.environ, pid: int | None = None) -> int:
-    """This worker's slot 0..DOMAIN_SLOTS-1: N of PYTEST_XDIST_WORKER=gwN (disjoint between the
-    workers of one run), else (no xdist) derived from the pid (separate runs rarely collide)."""
-    worker = environ.get("PYTEST_XDIST_WORKER", "")
-    if worker.startswith("gw") and worker[2:].isdigit():
-        return int(worker[2:]) % DOMAIN_SLOTS
-    return (os.getpid() if pid is None else pid) % DOMAIN_SLOTS
-
-
-def process_domain(environ=os.environ, pid: int | None = None) -> int:
-    """The process tests' domain: CTCR_TEST_DOMAIN_ID if set, else PROCESS_DOMAINS[slot]."""
-    if environ.get("CTCR_TEST_DOMAIN_ID"):
-        return int(environ["CTCR_TEST_DOMAIN_ID"])
-    return PROCESS_DOMAINS[domain_slot(environ, pid)]
-
-
-def demo_domain_block(environ=os.environ, pid: int | None = None) -> list[int]:
-    """The demo tests' DEMO_BLOCK domains of this worker (in DEMO_DOMAINS)."""
-    start = DEMO_DOMAINS.start + DEMO_BLOCK * domain_slot(environ, pid)
-    return list(range(start, start + DEMO_BLOCK))
 
 
 @pytest.fixture(scope="session")
-def ros_domain() -> int:
+def reserved_domains():
+    """This worker's 1 + DEMO_BLOCK reserved ROS domain ids (held until the session ends)."""
+    with contextlib.ExitStack() as held:
+        yield [held.enter_context(reserve_domain_id()) for _ in range(1 + DEMO_BLOCK)]
+
+
+@pytest.fixture(scope="session")
+def ros_domain(reserved_domains) -> int:
     """A ROS domain id of this worker, for tests that start separate processes."""
-    return process_domain()
+    return reserved_domains[0]
 
 
 class DemoDomains:
@@ -168,9 +154,9 @@ class DemoDomains:
 
 
 @pytest.fixture(scope="session")
-def demo_domains() -> DemoDomains:
+def demo_domains(reserved_domains) -> DemoDomains:
     """Domains for ``demo --domain-id`` (disjoint from ``ros_domain`` and other workers')."""
-    return DemoDomains(demo_domain_block())
+    return DemoDomains(reserved_domains[1:])
 
 
 @pytest.fixture

@@ -397,23 +397,6 @@ def test_bad_options_fail_before_starting_anything(tmp_path, demo_env, demo_doma
     assert not demo.child_pids()
 
 
-def test_test_domains_are_disjoint_between_workers_and_kinds():
-    """xdist worker gwN gets its own process-test domain and demo block; the two kinds never share
-    an id; every id is valid (0..101) also without any of the variables (plain pytest)."""
-    from conftest import DOMAIN_SLOTS, demo_domain_block, process_domain
-
-    seen = {}
-    for n in range(DOMAIN_SLOTS):
-        environ = {"PYTEST_XDIST_WORKER": f"gw{n}"}
-        for domain in [process_domain(environ), *demo_domain_block(environ)]:
-            assert 0 <= domain <= 101 and domain not in seen, (n, domain, seen.get(domain))
-            seen[domain] = n
-    for pid in (1, 99, 12345):
-        plain = [process_domain({}, pid), *demo_domain_block({}, pid)]
-        assert all(0 <= d <= 101 for d in plain) and process_domain({}, pid) not in plain[1:]
-    assert process_domain({"CTCR_TEST_DOMAIN_ID": "7", "PYTEST_XDIST_WORKER": "gw3"}) == 7
-
-
 def test_target_is_converted_with_the_loaded_length_unit():
     """--target is SI; it is written in the example's length unit, the one after --set
     (length_unit=1 here: the old re-read of the YAML file used its 0.1)."""

@@ -149,6 +149,25 @@ def test_in_process_isolation_overrides_the_users_discovery_settings():
     assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "OFF"
 
 
+def test_the_process_tests_domains_are_reserved_machine_wide(reserved_domains, ros_domain,
+                                                            demo_domains):
+    """Distinct valid ids, held for the session: a reservation by anyone else (another worker or
+    run, any process) skips them, and their domain_coordinator ports cannot be bound."""
+    import socket
+
+    from domain_coordinator import domain_id
+    from domain_coordinator.impl import PORT_BASE
+
+    assert len(set(reserved_domains)) == len(reserved_domains) == 4
+    assert all(1 <= d <= 100 for d in reserved_domains)
+    assert [ros_domain, *demo_domains.block] == reserved_domains
+    with domain_id() as another:
+        assert another not in reserved_domains
+    for domain in reserved_domains:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe, pytest.raises(OSError):
+            probe.bind(("", PORT_BASE + domain))
+
+
 def test_harness_teardown_leaks_no_threads():
     def thread_count():
         return len(os.listdir("/proc/self/task"))
