@@ -29,7 +29,9 @@ interrupted.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import ctypes
+import itertools
 import json
 import math
 import os
@@ -109,7 +111,7 @@ def add_demo_parser(subparsers) -> None:
                    help="run folder (default: runs/<UTC time>-<example>/); must not exist")
     p.add_argument("--domain-id", type=int, metavar="ID",
                    help="ROS domain id, 0..101; it must have no other nodes (default: a random "
-                        "free one in 1..101)")
+                        "free one in 1..100, reserved for the run with ROS 2's domain_coordinator)")
     p.add_argument("--intervals", type=int, metavar="M", help="number m of pseudo-time intervals")
     p.add_argument("--duration", type=float, metavar="S",
                    help=f"trajectory_duration: execution time of the plan [s] (default "
@@ -414,6 +416,24 @@ def unrecorded_topics(received: dict[str, int], recording) -> list[str]:
             if recorded.get("/" + topic, 0) < count]
 
 
+def reserve_random_domain(tried) -> tuple[int, contextlib.ExitStack]:
+    """A ROS domain id in 1..100 (domain_coordinator's range), not in ``tried``, that no other
+    process on this machine has reserved, tried in random order, and its reservation (ROS 2's
+    domain_coordinator: TCP port 32768 + id is held until the returned stack is closed). The test
+    runs reserve their ids the same way, so a demo never joins a domain a test's nodes are about
+    to use, and two demos never pick one domain."""
+    from domain_coordinator import domain_id as reserve_domain_id
+
+    candidates = [d for d in range(1, 101) if d not in tried]
+    order = itertools.cycle(random.sample(candidates, len(candidates)))  # its 100 tries: each once
+    reservation = contextlib.ExitStack()
+    try:
+        domain = reservation.enter_context(reserve_domain_id(lambda: next(order)))
+    except RuntimeError:
+        raise DemoError(f"no free ROS domain found: all of 1..100 but {tried} are reserved") from None
+    return domain, reservation
+
+
 class Demo:
     """One run of the main job; see the module docstring."""
 
@@ -427,6 +447,7 @@ class Demo:
         self.context = None
         self.node = None
         self.executor = None
+        self.domain_reservation = contextlib.ExitStack()   # of a domain we chose (not --domain-id)
         self.joined_domain_at = 0.0   # time.monotonic() when our node joined the domain
         self.observed = Observed()
         self.run_dir: Path | None = None
@@ -599,19 +620,23 @@ class Demo:
 
     def _choose_domain(self, requested: int | None) -> int:
         """A ROS domain without other nodes on this machine (localhost discovery): ``requested``
-        (an error if it is busy) or a random one in 1..101. Leaves our node open on it."""
+        (an error if it is busy) or one that :func:`reserve_random_domain` reserved for this run. Leaves our node open on it."""
         tried = []
         for attempt in range(1 if requested is not None else 8):
-            domain = requested if requested is not None else random.choice(
-                [d for d in range(1, 102) if d not in tried])
+            if requested is None:
+                domain, reservation = reserve_random_domain(tried)
+            else:
+                domain, reservation = requested, contextlib.ExitStack()
             tried.append(domain)
             self._open_ros(domain)
             others = self._foreign_nodes(DOMAIN_PROBE_TIME)
             if not others:
                 self._create_endpoints()
                 self.domain = domain
+                self.domain_reservation = reservation
                 return domain
             self._close_ros()
+            reservation.close()
             if requested is not None:
                 raise DemoError(f"ROS domain {domain} is in use on this machine by {others}: "
                                 "choose another --domain-id (or leave it out)")
@@ -898,6 +923,7 @@ class Demo:
             stop_children(recorder, 20.0, self.console, hurry=lambda: self.hurry,
                           hurry_timeout=3.0)   # the bag is finished in well under a second
         self._close_ros()
+        self.domain_reservation.close()
         for child in self.children:
             if child.alive_members():
                 self.console.say(f"warning: {child.name} (pgid {child.pid}) is still alive")

@@ -397,6 +397,36 @@ def test_bad_options_fail_before_starting_anything(tmp_path, demo_env, demo_doma
     assert not demo.child_pids()
 
 
+def test_the_default_domain_is_one_that_nobody_else_reserved():
+    """With all of 1..100 but one reserved (here, by the other workers, by other runs), the demo's
+    default domain is that one, held until the demo releases it; with none left, a clear error."""
+    import contextlib
+
+    from domain_coordinator import domain_id
+
+    from ctcr_planner.demo import DemoError, reserve_random_domain
+
+    held = {}
+    try:
+        for candidate in range(1, 101):
+            stack = contextlib.ExitStack()
+            try:
+                stack.enter_context(domain_id(lambda candidate=candidate: candidate))
+            except RuntimeError:   # reserved elsewhere
+                continue
+            held[candidate] = stack
+        free = max(held)
+        held.pop(free).close()
+        domain, reservation = reserve_random_domain([])
+        with reservation:
+            assert domain == free
+            with pytest.raises(DemoError, match="no free ROS domain found"):
+                reserve_random_domain([])
+    finally:
+        for stack in held.values():
+            stack.close()
+
+
 def test_target_is_converted_with_the_loaded_length_unit():
     """--target is SI; it is written in the example's length unit, the one after --set
     (length_unit=1 here: the old re-read of the YAML file used its 0.1)."""
