@@ -620,7 +620,8 @@ class Demo:
 
     def _choose_domain(self, requested: int | None) -> int:
         """A ROS domain without other nodes on this machine (localhost discovery): ``requested``
-        (an error if it is busy) or one that :func:`reserve_random_domain` reserved for this run. Leaves our node open on it."""
+        (an error if it is busy) or one that :func:`reserve_random_domain` reserved for this run.
+        Leaves our node open on it."""
         tried = []
         for attempt in range(1 if requested is not None else 8):
             if requested is None:
