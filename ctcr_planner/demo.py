@@ -430,7 +430,7 @@ def reserve_random_domain(tried) -> tuple[int, contextlib.ExitStack]:
     try:
         domain = reservation.enter_context(reserve_domain_id(lambda: next(order)))
     except RuntimeError:
-        raise DemoError(f"no free ROS domain found: all of 1..100 but {tried} are reserved") from None
+        raise DemoError(f"no free ROS domain found: 1..100 but {tried} are reserved") from None
     return domain, reservation
 
 

@@ -150,7 +150,7 @@ def load_example(path, overrides=(), model: KinematicsModel | None = None) -> Ex
 
 def _default_model(robot: Robot) -> KinematicsModel:
     """The planner's default discretisation of ``robot`` (for initial_tip), from the process-wide
-    cache :func:`~ctcr_planner.model.shared_model`: the model of a Planner that shares its builds."""
+    cache :func:`~ctcr_planner.model.shared_model`: the model of a Planner sharing its builds."""
     from .planner import PlannerOptions
     options = PlannerOptions()
     return shared_model(robot, intervals_per_segment=options.intervals_per_segment,
