@@ -398,33 +398,25 @@ def test_bad_options_fail_before_starting_anything(tmp_path, demo_env, demo_doma
 
 
 def test_the_default_domain_is_one_that_nobody_else_reserved():
-    """With all of 1..100 but one reserved (here, by the other workers, by other runs), the demo's
-    default domain is that one, held until the demo releases it; with none left, a clear error."""
+    """Three candidate ids (all others count as tried), two of them reserved by someone else (this
+    test): the demo's default domain is the third, held until the demo releases it; with none
+    left, a clear error. Only three ids, because the pool is shared with everything running."""
     import contextlib
 
     from domain_coordinator import domain_id
 
     from ctcr_planner.demo import DemoError, reserve_random_domain
 
-    held = {}
-    try:
-        for candidate in range(1, 101):
-            stack = contextlib.ExitStack()
-            try:
-                stack.enter_context(domain_id(lambda candidate=candidate: candidate))
-            except RuntimeError:   # reserved elsewhere
-                continue
-            held[candidate] = stack
-        free = max(held)
-        held.pop(free).close()
-        domain, reservation = reserve_random_domain([])
+    with contextlib.ExitStack() as others:
+        first, second = (others.enter_context(domain_id()) for _ in range(2))
+        with domain_id() as free:   # a third free id, released at once
+            pass
+        tried = [d for d in range(1, 101) if d not in (first, second, free)]
+        domain, reservation = reserve_random_domain(tried)
         with reservation:
             assert domain == free
             with pytest.raises(DemoError, match="no free ROS domain found"):
-                reserve_random_domain([])
-    finally:
-        for stack in held.values():
-            stack.close()
+                reserve_random_domain(tried)
 
 
 def test_target_is_converted_with_the_loaded_length_unit():
