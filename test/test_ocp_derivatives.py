@@ -38,10 +38,12 @@ def central_differences(fun, w, h):
     return np.column_stack(columns)
 
 
-@pytest.fixture(scope="module", params=[VolumeMeasure.FTL_DEVIATION, VolumeMeasure.SWEPT_AREA],
-                ids=["ftl_deviation", "swept_area"])
+@pytest.fixture(scope="module", params=[(VolumeMeasure.FTL_DEVIATION, False),
+                                        (VolumeMeasure.SWEPT_AREA, False),
+                                        (VolumeMeasure.FTL_DEVIATION, True)],
+                ids=["ftl_deviation", "swept_area", "ftl_deviation-reach_rows"])
 def ocp(request):
-    return shared_transcription(MODEL, 2, request.param)
+    return shared_transcription(MODEL, 2, *request.param)
 
 
 def test_gradient_matches_finite_differences(ocp):

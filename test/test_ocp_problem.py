@@ -42,7 +42,9 @@ def test_valid_problem_passes_and_is_normalised():
     (dict(path_positions=[[0, 0, 0.1]], path_tangents=[[1.0, 1.0, 0]]), "unit"),
     (dict(cone_half_angle=0.3, cone_axis=[0, 0.5, 0.5]), "unit"),
     (dict(length_unit=0.0), "length_unit"),
-    (dict(weights=Weights(lambda2=1.0)), "reference_controls"),
+    (dict(terminal_mode=3), "terminal_mode"),
+    (dict(orientation_tolerance=0.0), "orientation_tolerance"),
+    (dict(orientation_tolerance=np.pi), "orientation_tolerance"),
     (dict(weights=Weights(lambda2=1.0), reference_controls=Y0), "not a follow-the-leader"),
 ])
 def test_invalid_requests_are_rejected_with_a_clear_message(changes, words):

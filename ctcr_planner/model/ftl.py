@@ -105,6 +105,18 @@ def check_follow_the_leader(robot: Robot, y, tol: float = 1e-9) -> np.ndarray:
     return y
 
 
+def nearest_follow_the_leader(robot: Robot, y) -> np.ndarray:
+    """The follow-the-leader configuration of the lengths of y: each relative rotation
+    theta_i - theta_1 rounded to the nearest multiple of pi (planar precurvatures, notes item 5),
+    theta_1 and the lengths kept. The planner's default y_FTL of (13) when a request gives none:
+    the FTL insertion that ends where the planned motion ends (its terminal configuration)."""
+    n = robot.n_tubes
+    y = np.asarray(y, dtype=float).ravel().copy()
+    relative = y[n + 1:] - y[n]
+    y[n + 1:] = y[n] + np.pi * np.round(relative / np.pi)
+    return y
+
+
 def ftl_position_function(robot: Robot) -> ca.Function:
     """Function('ftl_position', [s, y_ftl], [r]): the curve of (13)-(14) at a scalar s >= 0.
 

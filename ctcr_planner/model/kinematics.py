@@ -172,6 +172,17 @@ class KinematicsModel:
 
     # ---- numeric functions ---------------------------------------------------------------------
 
+    def sweep_expressions(self, y, beta0, p=None):
+        """Nodes (nx x n_nodes) of the forward sweep from x(0) = (7) with beta(0) = beta0, as
+        CasADi expressions (single shooting: the base conditions and continuity hold exactly;
+        y is an equilibrium iff the natural conditions beta(l_1) = nodes[-(N-1):, -1] vanish)."""
+        return self._sweep_expr(y, beta0, self.params if p is None else p)
+
+    @property
+    def moment_scale(self) -> float:
+        """K33_1 max|u_hat_1| [N m]: the scale that makes the twist moments beta dimensionless."""
+        return self.robot.tubes[0].K33 * max(np.abs(self.robot.tubes[0].precurvature).max(), 1.0)
+
     def _sweep_expr(self, y, beta0, p):
         """Nodes (nx x n_nodes) of the forward sweep from x(0) = (7) with beta(0) = beta0."""
         x = ca.vertcat(eq.base_conditions(y, self.n_tubes), beta0)
@@ -194,8 +205,7 @@ class KinematicsModel:
         p, nb = self.params, self.n_tubes - 1
         beta0 = ca.SX.sym("beta0", nb)
         nodes = self._sweep_expr(y, beta0, p)
-        scale = self.robot.tubes[0].K33 * max(np.abs(self.robot.tubes[0].precurvature).max(), 1.0)
-        shoot = ca.Function("fk_shoot", [beta0, y], [nodes[7 + nb:, -1] / scale])
+        shoot = ca.Function("fk_shoot", [beta0, y], [nodes[7 + nb:, -1] / self.moment_scale])
         sweep = ca.Function("fk_sweep", [beta0, y], [nodes])
         self._guess = ca.Function("fk_guess", [y], [self._sweep_expr(y, ca.SX.zeros(nb), p)])
         bb = self.backbone_expressions(X, y, p)
@@ -232,13 +242,18 @@ class KinematicsModel:
         """Numeric X0 (nx x n_nodes): the forward sweep with beta(0) = 0 (exact if planar)."""
         return np.array(self._guess(self._check_controls(y)))
 
-    def solve(self, y, X0=None) -> Backbone:
+    def solve(self, y, X0=None, beta0=None) -> Backbone:
         """Forward kinematics y -> Backbone by Newton's method (exact AD Jacobian) from
-        beta(0) = 0, or from beta(0) of the warm start X0 (e.g. a neighbouring solution's X).
-        Raises KinematicsError on bad input or if Newton does not converge."""
+        beta(0) = 0, from beta(0) of the warm start X0 (e.g. a neighbouring solution's X), or from
+        the given ``beta0`` (N-1). Raises KinematicsError on bad input or if Newton does not
+        converge."""
         y = self._check_controls(y)
         nb = self.n_tubes - 1
-        if X0 is None:
+        if beta0 is not None:
+            beta0 = np.asarray(beta0, dtype=float).ravel()
+            if beta0.shape != (nb,) or not np.all(np.isfinite(beta0)):
+                raise KinematicsError(f"beta0 must be {nb} finite numbers, got {beta0.tolist()}")
+        elif X0 is None:
             beta0 = np.zeros(nb)
         else:
             X0 = np.asarray(X0, dtype=float)

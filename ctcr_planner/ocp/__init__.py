@@ -21,9 +21,12 @@ lengths (given in the file's ``length_unit``) to SI. Modules: ``problem`` (reque
 ``result``, ``examples`` (YAML), ``cli`` (``plan``, ``paper-tables``).
 """
 
+from .ik import IkSolution, InverseKinematics
 from .planner import Planner, PlannerOptions
-from .problem import InvalidProblem, OrientationMode, PlanProblem, VolumeMeasure, Weights
+from .problem import (InvalidProblem, OrientationMode, PlanProblem, TerminalMode, VolumeMeasure,
+                      Weights)
 from .result import PlanResult, PlanStatus, SolveProgress
 
 __all__ = ["Planner", "PlannerOptions", "PlanProblem", "PlanResult", "PlanStatus", "SolveProgress",
-           "Weights", "OrientationMode", "VolumeMeasure", "InvalidProblem"]
+           "Weights", "OrientationMode", "VolumeMeasure", "TerminalMode", "InvalidProblem",
+           "InverseKinematics", "IkSolution"]

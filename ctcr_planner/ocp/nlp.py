@@ -9,9 +9,11 @@ Decision variables w = [vec(Z), vec(V)]:
 * V (2N x m): the rates v_{k+1/2}, tied to Y by the central differences (18).
 
 Constraints g = [per node k = 0..m: BVP residual, tube lengths l(t_k) (9), tip-tangent cone
-d3 . axis (16); then the central differences (18)]. L_k >= 0 of (9) are variable bounds; the
-bounds of the length and cone rows are set per solve (node 0 is fixed, its rows are free), so one
-built NLP serves problems with and without the cone.
+d3 . axis (16), the three reach rows of the terminal constraint (``node_row_sizes``); then the
+central differences (18)]. L_k >= 0 of (9) are variable bounds; the bounds of the length, cone and
+reach rows are set per solve (node 0 is fixed, its rows are free; the reach rows bind at t_m in
+CONSTRAINT mode only), so one built NLP serves problems with and without the cone and both
+terminal modes.
 
 Objective (section 5): J = sum_k f_node(z_k) + sum_k f_interval(z_k, z_{k+1}, v_k) with
 f_node = lambda0 [k = m] M1 + w_k (lambda1 J1-integrand + lambda2 J2-inner (13)) (trapezoid weights
@@ -158,7 +160,9 @@ class VariableLayout:
 
 
 class TranscribedOcp:
-    """The NLP of (17) for one robot model, m intervals and a J2 measure (any FTL reference).
+    """The NLP of (17) for one robot model, m intervals and a J2 measure (any FTL reference);
+    with ``terminal_constraint`` its node blocks also have the reach rows of CONSTRAINT mode
+    (``node_row_sizes``; a separate NLP, so that penalty-mode solves are those without the rows).
 
     Attributes: ``nlp`` (dict x, p, f, g), ``derivatives`` (dict of nlpsol options grad_f, jac_g,
     hess_lag), ``variables``, ``parameters``, ``rows`` (slices of g per node block and for the
@@ -166,10 +170,12 @@ class TranscribedOcp:
     positions and tangents (3 x (m+1)).
     """
 
-    def __init__(self, model: KinematicsModel, intervals: int, volume_measure: VolumeMeasure):
+    def __init__(self, model: KinematicsModel, intervals: int, volume_measure: VolumeMeasure,
+                 terminal_constraint: bool = False):
         self.model = model
         self.intervals = m = intervals
         self.volume_measure = VolumeMeasure(volume_measure)
+        self.terminal_constraint = bool(terminal_constraint)
         n = model.n_tubes
         self.variables = V_ = VariableLayout(2 * n, model.nx, model.n_nodes, m)
         self.parameters = ParameterLayout(m, n)
@@ -178,9 +184,9 @@ class TranscribedOcp:
         node = self._node_function()
         interval = self._interval_function()
         self.n_node_rows = node.size1_out(1)
-        self.rows = {"residual": slice(0, model.nx * model.n_nodes),
-                     "lengths": slice(model.nx * model.n_nodes, model.nx * model.n_nodes + n),
-                     "cone": slice(self.n_node_rows - 1, self.n_node_rows)}
+        offsets = np.cumsum([0] + [size for _, size in self.node_row_sizes()])
+        self.rows = {name: slice(int(a), int(b))
+                     for (name, _), a, b in zip(self.node_row_sizes(), offsets[:-1], offsets[1:])}
         self.n_g = self.n_node_rows * (m + 1) + 2 * n * m
         self.rate_rows = slice(self.n_node_rows * (m + 1), self.n_g)
 
@@ -220,6 +226,17 @@ class TranscribedOcp:
                                  ["w", "p"], ["J", "M1", "J1", "J2", "J3"])
         self.tips = ca.Function("ocp_tips", [w, p], [tip_r, tip_d3], ["w", "p"], ["r", "d3"])
 
+    def node_row_sizes(self) -> list:
+        """(name, size) of the constraint rows of one node, in order: the BVP residual, the tube
+        lengths l_k (9), the tip-tangent cone d3 . axis (16), and the reach rows of the terminal
+        constraint if the NLP has them (bound at t_m only): |r_tip - r_tar|^2 in unit^2,
+        d3 . n_tar, (q . q_tar)^2 (the cosine of half the rotation angle, squared)."""
+        model = self.model
+        rows = [("residual", model.nx * model.n_nodes), ("lengths", model.n_tubes), ("cone", 1)]
+        if self.terminal_constraint:
+            rows += [("terminal_position", 1), ("terminal_tangent", 1), ("terminal_quaternion", 1)]
+        return rows
+
     # ---- stage functions (SX) --------------------------------------------------------------------
 
     def _node_function(self) -> ca.Function:
@@ -250,8 +267,12 @@ class TranscribedOcp:
         lam = G["weights"]
         f = node_weight[1] * lam[0] * M1 + lam[1] * J1 + lam[2] * J2
         A = model.robot.length_bounds()[0][n:]
-        g = ca.vertcat(model.residual(X, y, model.params), ca.mtimes(ca.DM(A), y[:n]),
-                       obj.tangent_cone_margin(tip_d3, G["cone_axis"]))
+        g = [model.residual(X, y, model.params), ca.mtimes(ca.DM(A), y[:n]),
+             obj.tangent_cone_margin(tip_d3, G["cone_axis"])]
+        if self.terminal_constraint:
+            g += [obj.position_penalty(tip_r, G["target_position"], unit),
+                  ca.dot(tip_d3, G["target_tangent"]), ca.dot(tip_q, G["target_quaternion"]) ** 2]
+        g = ca.vertcat(*g)
         outputs = ca.cse([f, g, M1, J1, J2, tip_r, tip_d3])
         return ca.Function("ocp_node", [z, p_node, node_weight, p_global], outputs)
 
@@ -345,21 +366,23 @@ class TranscribedOcp:
         return ca.diagcat(H_z, ca.diagcat(*Hvv))
 
 
-def shared_transcription(model: KinematicsModel, intervals: int,
-                         volume_measure: VolumeMeasure) -> TranscribedOcp:
+def shared_transcription(model: KinematicsModel, intervals: int, volume_measure: VolumeMeasure,
+                         terminal_constraint: bool = False) -> TranscribedOcp:
     """The process's one :class:`TranscribedOcp` of ``model`` (by identity: take it from
-    ``shared_model``), m = ``intervals`` and the J2 measure, built on first use; at most 4 are
-    kept (each holds tens of MB of CasADi Functions), least recently used dropped.
+    ``shared_model``), m = ``intervals``, the J2 measure and the terminal rows, built on first
+    use; at most 4 are kept (each holds tens of MB of CasADi Functions), least recently used
+    dropped.
 
     A transcription is never modified after construction: the IPOPT instances built on it (one
     set per :class:`~ctcr_planner.ocp.planner.Planner`) only evaluate its Functions, which CasADi
     allows from several threads at once (see ``shared_model``).
     """
-    return _cached_transcription(model, int(intervals), VolumeMeasure(volume_measure))
+    return _cached_transcription(model, int(intervals), VolumeMeasure(volume_measure),
+                                 bool(terminal_constraint))
 
 
 @functools.lru_cache(maxsize=4)
-def _cached_transcription(model: KinematicsModel, intervals: int,
-                          volume_measure: VolumeMeasure) -> TranscribedOcp:
+def _cached_transcription(model: KinematicsModel, intervals: int, volume_measure: VolumeMeasure,
+                          terminal_constraint: bool) -> TranscribedOcp:
     """The cache behind :func:`shared_transcription`, keyed by normalised arguments."""
-    return TranscribedOcp(model, intervals, volume_measure)
+    return TranscribedOcp(model, intervals, volume_measure, terminal_constraint)

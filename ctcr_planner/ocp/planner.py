@@ -36,6 +36,8 @@ every node from the NLP's state; if it fails or its backbone differs from the NL
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import time
 from dataclasses import dataclass, field
 
@@ -44,11 +46,13 @@ import numpy as np
 
 from ctcr_planner.model import KinematicsError, KinematicsModel, Robot, shared_model
 from ctcr_planner.model.equations import directors
+from ctcr_planner.model.ftl import nearest_follow_the_leader
 
 from .grid import resample_directions, resample_in_time, time_nodes
+from .ik import IkSearch, IkSolution, InverseKinematics, angle_between, orientation_error
 from .nlp import TranscribedOcp, shared_transcription
-from .problem import (InvalidProblem, OrientationMode, PlanProblem, VolumeMeasure, check_intervals,
-                      validate_problem)
+from .problem import (InvalidProblem, OrientationMode, PlanProblem, TerminalMode, VolumeMeasure,
+                      check_intervals, validate_problem)
 from .result import PlanResult, PlanStatus, SolveProgress, SolverState
 
 # IPOPT settings, chosen by measurement on the section 6 examples (bench/ocp.py, closing note).
@@ -66,6 +70,17 @@ IPOPT_OPTIONS = {
     "print_level": 0,
     "sb": "yes",
 }
+# The reach constraint's radius and angle are this fraction inside the request's tolerances: the other
+# terms of (17) press the tip onto the constraint's boundary, and IPOPT may leave it outside by its
+# constraint tolerance and bound relaxation (~1e-6 relative here), never by 1e-3.
+REACH_TIGHTENING = 1e-3
+# Share of a request's time limit that reach mode's inverse-kinematics multi-start may use.
+IK_TIME_SHARE = 0.3
+# Reach mode: at most this many IPOPT solves per request (one per start), each stopped after this
+# many iterations: from a feasible start the section 6 weights converge in 7-40 iterations
+# (bench/reach.py), and a solve that has not converged by then rarely does within a time limit.
+MAX_REACH_ATTEMPTS = 3
+REACH_ITERATION_LIMIT = 60
 # Warm start from a previous primal-dual point: start close to the central path.
 IPOPT_WARM_START_OPTIONS = {
     "warm_start_init_point": "yes",
@@ -106,8 +121,9 @@ class _IterationMonitor(ca.Callback):
         self.begin(None, np.zeros(ng), np.zeros(ng), np.inf)
         self.construct(name, {})
 
-    def begin(self, callback, lbg, ubg, deadline):
+    def begin(self, callback, lbg, ubg, deadline, iteration_limit=None):
         self.callback, self.lbg, self.ubg, self.deadline = callback, lbg, ubg, deadline
+        self.iteration_limit = np.inf if iteration_limit is None else iteration_limit
         self.iteration, self.stop_status, self.start = -1, None, time.perf_counter()
 
     def get_n_in(self):
@@ -131,6 +147,9 @@ class _IterationMonitor(ca.Callback):
         elapsed = time.perf_counter() - self.start
         if elapsed > self.deadline:
             self.stop_status = PlanStatus.TIME_LIMIT
+            return [1]
+        if self.iteration >= self.iteration_limit:
+            self.stop_status = PlanStatus.SOLVER_ERROR
             return [1]
         if self.callback is not None:
             g = np.asarray(arg[ca.nlpsol_out().index("g")]).ravel()
@@ -184,7 +203,8 @@ class Planner:
         make_model = shared_model if share_builds else KinematicsModel
         self.model = make_model(robot, intervals_per_segment=self.options.intervals_per_segment,
                                 substeps=self.options.substeps)
-        self._built: dict[VolumeMeasure, _BuiltNlp] = {}
+        self._built: dict[tuple[VolumeMeasure, TerminalMode], _BuiltNlp] = {}
+        self._ik: InverseKinematics | None = None
         self.build_count = 0
         Xs, ys = ca.SX.sym("X", self.model.nx, self.model.n_nodes), ca.SX.sym("y", 2 * robot.n_tubes)
         self._backbone_positions = ca.Function(
@@ -207,21 +227,54 @@ class Planner:
             state = self._warm_state(warm_start, built)
         except InvalidProblem as exc:
             return _rejected(problem, exc)
-        result = self._run(built, problem, initial, state, callback, limit)
+        budget = _Budget(limit, start + limit)
+        terminals, reference = self._terminals_and_reference(problem, budget)
+        problem = dataclasses.replace(problem, reference_controls=reference)
+        if problem.terminal_mode == TerminalMode.CONSTRAINT:
+            result = self._reach(built, problem, initial, state, terminals, callback, budget)
+        else:
+            start_point = state if state is not None else self._interpolated_start(
+                built, problem, initial, problem.initial_controls)
+            result = self._run(built, problem, start_point, callback, budget)
+        result.reference_controls = problem.reference_controls
         result.message += f" (total {time.perf_counter() - start:.3f} s incl. verification)"
         return result
 
+    def inverse_kinematics(self, problem: PlanProblem, deadline: float = np.inf,
+                           follow_the_leader: bool = False) -> list[IkSolution]:
+        """Terminal configurations for the problem's target (:class:`InverseKinematics` on this
+        planner's model, from y(0), in the problem's tolerances and length unit): the reaching
+        ones nearest y(0) first, or the single nearest reachable pose. ``deadline``: a
+        time.monotonic() after which no further start is tried; ``follow_the_leader``: only
+        follow-the-leader configurations. Raises InvalidProblem."""
+        problem = validate_problem(problem, self.robot, self.intervals)
+        search = self._ik_search(problem, deadline, follow_the_leader)
+        reaching = sorted(itertools.islice(search, 3), key=lambda solution: solution.distance)
+        return reaching or ([search.nearest] if search.nearest is not None else [])
+
+    def _ik_search(self, problem: PlanProblem, deadline: float, follow_the_leader: bool) -> IkSearch:
+        if self._ik is None:
+            self._ik = InverseKinematics(self.model)
+        return self._ik.search(problem.initial_controls, problem.target_position,
+                               problem.orientation_mode, problem.target_tangent,
+                               problem.target_quaternion, problem.position_tolerance,
+                               problem.orientation_tolerance, problem.length_unit, deadline=deadline,
+                               follow_the_leader=follow_the_leader)
+
     def built_nlp(self, problem: PlanProblem) -> _BuiltNlp:
-        """The built NLP for the problem's J2 measure (m is the Planner's): built on first use,
-        then cached; targets, paths, weights, initial controls and y_FTL do not enter the key.
-        Its ``key`` (m, J2 measure) identifies it for warm starts."""
+        """The built NLP for the problem's J2 measure and terminal mode (m is the Planner's):
+        built on first use, then cached; targets, paths, weights, initial controls and y_FTL do
+        not enter the key. Its ``key`` (m, J2 measure, terminal mode) identifies it for warm
+        starts."""
         measure = VolumeMeasure(problem.volume_measure)
-        if measure not in self._built:
+        terminal = TerminalMode(problem.terminal_mode)
+        if (measure, terminal) not in self._built:
             transcribe = shared_transcription if self.share_builds else TranscribedOcp
-            self._built[measure] = _BuiltNlp(transcribe(self.model, self.intervals, measure),
-                                             self.options, (self.intervals, measure))
+            ocp = transcribe(self.model, self.intervals, measure, terminal == TerminalMode.CONSTRAINT)
+            self._built[measure, terminal] = _BuiltNlp(ocp, self.options,
+                                                       (self.intervals, measure, terminal))
             self.build_count += 1
-        return self._built[measure]
+        return self._built[measure, terminal]
 
     def nlp_arguments(self, problem: PlanProblem) -> dict:
         """Numeric arguments p, lbx, ubx, lbg, ubg of ``built_nlp(problem)`` for a request, as a
@@ -248,7 +301,7 @@ class Planner:
         except KinematicsError as exc:
             raise InvalidProblem(f"initial_controls: no equilibrium found ({exc})") from exc
         if problem.cone_half_angle > 0:
-            angle = _angle(initial.tip_tangent, problem.cone_axis)
+            angle = angle_between(initial.tip_tangent, problem.cone_axis)
             if angle > problem.cone_half_angle:
                 raise InvalidProblem(
                     f"the initial tip tangent is {np.degrees(angle):.3f} deg from cone_axis, outside "
@@ -262,7 +315,8 @@ class Planner:
         if state is None:
             raise InvalidProblem("warm_start: the given result carries no solver state")
         if state.key != built.key or np.size(state.w) != built.ocp.variables.size:
-            raise InvalidProblem(f"warm_start: result of another NLP (m, J2 measure) = {state.key}, "
+            raise InvalidProblem(f"warm_start: result of another NLP (m, J2 measure, terminal mode) = "
+                                 f"{state.key}, "
                                  f"this request needs {built.key} (of this planner's robot)")
         return state
 
@@ -299,7 +353,8 @@ class Planner:
         return built.ocp.parameters.pack(values, path, tangents)
 
     def _bounds(self, built: _BuiltNlp, problem: PlanProblem):
-        """lbx, ubx (y(t_0) fixed, L >= 0) and lbg, ubg (BVP = 0, (9), (16) off at node 0, (18) = 0)."""
+        """lbx, ubx (y(t_0) fixed, L >= 0) and lbg, ubg (BVP = 0, (9), (16) off at node 0, the
+        reach rows bound at node m in CONSTRAINT mode and free elsewhere, (18) = 0)."""
         ocp, m, n = built.ocp, self.intervals, self.robot.n_tubes
         V = ocp.variables
         lbx, ubx = np.full(V.size, -np.inf), np.full(V.size, np.inf)
@@ -311,25 +366,133 @@ class Planner:
         node_lb[ocp.rows["cone"]] = (np.cos(problem.cone_half_angle) if problem.cone_half_angle > 0
                                      else -np.inf)
         node_ub[ocp.rows["cone"]] = np.inf
+        if ocp.terminal_constraint:
+            reach_rows = slice(ocp.rows["terminal_position"].start,
+                               ocp.rows["terminal_quaternion"].stop)
+            node_lb[reach_rows], node_ub[reach_rows] = -np.inf, np.inf
         first_lb, first_ub = node_lb.copy(), node_ub.copy()
         first_lb[ocp.rows["residual"].stop:], first_ub[ocp.rows["residual"].stop:] = -np.inf, np.inf
+        last_lb, last_ub = node_lb.copy(), node_ub.copy()
+        if problem.terminal_mode == TerminalMode.CONSTRAINT:
+            _reach_bounds(ocp, problem, last_lb, last_ub)
         rates = np.zeros(ocp.rate_rows.stop - ocp.rate_rows.start)
-        lbg = np.concatenate([first_lb, np.tile(node_lb, m), rates])
-        ubg = np.concatenate([first_ub, np.tile(node_ub, m), rates])
+        lbg = np.concatenate([first_lb, np.tile(node_lb, m - 1), last_lb, rates])
+        ubg = np.concatenate([first_ub, np.tile(node_ub, m - 1), last_ub, rates])
         return lbx, ubx, lbg, ubg
 
-    def _run(self, built: _BuiltNlp, problem: PlanProblem, initial, state, callback, limit) -> PlanResult:
-        ocp, m = built.ocp, self.intervals
+    def _terminals_and_reference(self, problem: PlanProblem, budget: "_Budget"):
+        """(terminal configurations, y_FTL): the lazily searched IK solutions of CONSTRAINT mode
+        (module docstring, Reach) and the request's y_FTL or, when the FTL deviation needs one
+        and the request gives none, the derived one (Reference). The IK may use up to
+        IK_TIME_SHARE of the request's time limit."""
+        deadline = time.monotonic() + IK_TIME_SHARE * budget.remaining()
+        aligned, reference = [], problem.reference_controls
+        if _needs_reference(problem):
+            aligned = list(itertools.islice(self._ik_search(problem, deadline, True), 1))
+            reference = aligned[0].controls if aligned else None
+        needs_general = problem.terminal_mode == TerminalMode.CONSTRAINT or reference is None
+        search = self._ik_search(problem, deadline, False) if needs_general else None
+        if _needs_reference(problem) and reference is None:
+            aligned = list(itertools.islice(search, 1))
+            source = aligned[0] if aligned else search.nearest
+            reference = nearest_follow_the_leader(
+                self.robot, problem.initial_controls if source is None else source.controls)
+        return _Terminals(aligned, search), reference
+
+    def _reach(self, built: _BuiltNlp, problem: PlanProblem, initial, state, terminals: "_Terminals",
+               callback, budget) -> PlanResult:
+        """CONSTRAINT mode: solve from the motions towards the IK solutions in turn (after a given
+        warm start), at most MAX_REACH_ATTEMPTS solves of at most REACH_ITERATION_LIMIT
+        iterations; a target no IK start reaches is UNREACHABLE, planned to the nearest reachable
+        pose. See the module docstring, Reach."""
+        failures, first = [], None
+        for start in itertools.islice(itertools.chain([state] if state is not None else [],
+                                                      terminals), MAX_REACH_ATTEMPTS):
+            if isinstance(start, SolverState):
+                start_point = start
+            else:
+                first = start.controls if first is None else first
+                start_point = self._interpolated_start(built, problem, initial, start.controls)
+            result = self._run(built, problem, start_point, callback, budget, REACH_ITERATION_LIMIT)
+            if result.status in (PlanStatus.SUCCEEDED, PlanStatus.CANCELLED, PlanStatus.PREEMPTED):
+                if failures:
+                    result.message += f"; after {len(failures)} failed start(s): " + "; ".join(failures)
+                return result
+            failures.append(result.message)
+            if result.status == PlanStatus.TIME_LIMIT:
+                break
+        if first is None and terminals.nearest is not None:
+            return self._unreachable(built, problem, initial, terminals.nearest, callback, budget)
+        if first is None:
+            return PlanResult(PlanStatus.SOLVER_ERROR, "no terminal configuration: every inverse-"
+                              "kinematics start failed" + "".join(f"; {f}" for f in failures),
+                              request_id=problem.request_id, length_unit=problem.length_unit)
+        fallback = self._interpolated_plan(built, problem, initial, first)
+        fallback.message = ("no optimal plan (" + "; ".join(failures) + "): the plan is the "
+                            "verified straight-line motion in the joints to the first IK solution, "
+                            "feasible but not optimal")
+        return fallback
+
+    def _unreachable(self, built, problem, initial, nearest: IkSolution, callback, budget):
+        """The target is outside the workspace (no IK start reaches it): plan to the nearest
+        reachable pose in CONSTRAINT mode, report UNREACHABLE with its distance to the target."""
+        retarget = dataclasses.replace(problem, target_position=nearest.tip_position,
+                                       target_tangent=nearest.tip_tangent,
+                                       target_quaternion=nearest.tip_quaternion)
+        reachable = dataclasses.replace(nearest, position_error=0.0, orientation_error=0.0)
+        result = self._reach(built, retarget, initial, None, _Terminals([reachable], None), callback,
+                             budget)
+        if not result.status.has_plan:
+            return result
+        result.tip_position_error = float(np.linalg.norm(result.final_tip_position
+                                                         - problem.target_position))
+        result.tip_tangent_error = _tangent_error(problem, result.backbones[-1].tip_tangent)
+        result.status = PlanStatus.UNREACHABLE
+        result.message = (f"target out of reach: the nearest reachable tip "
+                          f"{np.round(nearest.tip_position, 6).tolist()} m is "
+                          f"{1e3 * nearest.position_error:.3f} mm from r_tar"
+                          + (f" and {np.degrees(nearest.orientation_error):.3f} deg from its "
+                             "orientation" if nearest.orientation_error > 0 else "")
+                          + f"; the plan ends there ({result.message})")
+        return result
+
+    def _interpolated_start(self, built: _BuiltNlp, problem: PlanProblem, initial, y_end) -> np.ndarray:
+        """w of the motion y(t) = y(0) + t (y_end - y(0)) with the equilibria at the nodes
+        (forward kinematics, each node warm-started from the previous one; the sweep's guess
+        where it fails). y_end = y(0) is the constant start of penalty mode."""
+        m, y0 = self.intervals, problem.initial_controls
+        Y = y0[:, None] + (np.asarray(y_end, float) - y0)[:, None] * time_nodes(m)[None, :]
+        X = [initial.X]
+        for k in range(1, m + 1):
+            try:
+                X.append(self.model.solve(Y[:, k], X0=X[-1]).X)
+            except KinematicsError:
+                X.append(self.model.initial_guess(Y[:, k]))
+        return built.ocp.variables.pack(Y, m * np.diff(Y, axis=1), X)
+
+    def _interpolated_plan(self, built: _BuiltNlp, problem: PlanProblem, initial, y_end) -> PlanResult:
+        """The straight-line motion to y_end as a verified plan (reach mode's last resort):
+        SUCCEEDED if verified and within the tolerances, else SOLVER_ERROR."""
+        w = self._interpolated_start(built, problem, initial, y_end)
+        p = self._parameters(built, problem)
+        stats = {"iter_count": 0, "return_status": "Solve_Succeeded"}
+        result = self._result(built, problem, p, w, stats, 0.0)
+        return self._classify(result, built.ocp.variables.unpack(w)[2], "Solve_Succeeded", None,
+                              problem, 0.0)
+
+    def _run(self, built: _BuiltNlp, problem: PlanProblem, start_point, callback,
+             budget: "_Budget", iteration_limit: int | None = None) -> PlanResult:
+        """One IPOPT solve from ``start_point``: a SolverState (warm start) or a primal w;
+        ``iteration_limit`` stops it earlier than IPOPT's max_iter (SOLVER_ERROR)."""
+        ocp = built.ocp
         arguments = self._arguments(built, problem)
-        if state is None:
-            solver = built.cold
-            y0 = problem.initial_controls
-            start = {"x0": ocp.variables.pack(np.tile(y0[:, None], (1, m + 1)),
-                                              np.zeros((y0.size, m)), [initial.X] * (m + 1))}
-        else:
+        if isinstance(start_point, SolverState):
             solver = built.warm
-            start = {"x0": state.w, "lam_x0": state.lam_x, "lam_g0": state.lam_g}
-        built.monitor.begin(callback, arguments["lbg"], arguments["ubg"], limit)
+            start = {"x0": start_point.w, "lam_x0": start_point.lam_x, "lam_g0": start_point.lam_g}
+        else:
+            solver, start = built.cold, {"x0": start_point}
+        built.monitor.begin(callback, arguments["lbg"], arguments["ubg"], budget.remaining(),
+                            iteration_limit)
         tic = time.perf_counter()
         solution = solver(**arguments, **start)
         solve_time = time.perf_counter() - tic
@@ -340,7 +503,7 @@ class Planner:
                                           np.asarray(solution["lam_g"]).ravel())
         states = ocp.variables.unpack(w)[2]
         return self._classify(result, states, stats["return_status"], built.monitor.stop_status,
-                              problem, limit)
+                              problem, budget.limit)
 
     def _result(self, built: _BuiltNlp, problem: PlanProblem, p, w, stats, solve_time) -> PlanResult:
         ocp = built.ocp
@@ -354,6 +517,7 @@ class Planner:
         Y[:self.robot.n_tubes] = np.maximum(Y[:self.robot.n_tubes], 0.0)
         tip_r, tip_d3 = (np.asarray(v) for v in ocp.tips(w, p))
         return PlanResult(
+            final_tip_position=tip_r[:, -1].copy(),
             status=PlanStatus.SOLVER_ERROR, message="", request_id=problem.request_id,
             objective=J, M1=M1, J1=J1, J2=J2, J3=J3,
             tip_position_error=float(np.linalg.norm(tip_r[:, -1] - problem.target_position)),
@@ -369,6 +533,8 @@ class Planner:
             result.message = {PlanStatus.TIME_LIMIT: f"time limit of {limit:g} s reached; controls are "
                                                      "the last iterate, not a verified plan",
                               PlanStatus.CANCELLED: "stopped on request (cancelled)",
+                              PlanStatus.SOLVER_ERROR: f"iteration limit of {REACH_ITERATION_LIMIT} "
+                                                       "reached",
                               PlanStatus.PREEMPTED: "stopped on request (preempted)"}[stop_status]
             return result
         if return_status == "Maximum_WallTime_Exceeded":
@@ -382,11 +548,11 @@ class Planner:
         except KinematicsError as exc:
             result.status, result.message = PlanStatus.SOLVER_ERROR, f"verification failed: {exc}"
             return result
-        if problem.weights.lambda0 > 0 and result.tip_position_error > problem.position_tolerance:
+        miss = _terminal_miss(problem, result)
+        if miss:
             result.status = PlanStatus.UNREACHABLE
-            result.message = (f"target not reached: the tip ends {1e3 * result.tip_position_error:.3f} mm "
-                              f"from r_tar (tolerance {1e3 * problem.position_tolerance:.3f} mm); this is "
-                              f"the best reachable plan for these weights (IPOPT: {return_status})")
+            result.message = (f"target not reached: {miss}; this is the best reachable plan for "
+                              f"these weights (IPOPT: {return_status})")
         else:
             result.status, result.message = PlanStatus.SUCCEEDED, f"IPOPT: {return_status}"
         return result
@@ -406,6 +572,72 @@ class Planner:
         return backbones
 
 
+class _Terminals:
+    """The terminal configurations of one request: the given ones (the aligned FTL solution),
+    then those of a lazy IK search (which runs only as far as they are taken); ``nearest`` is the
+    search's nearest miss."""
+
+    def __init__(self, given: list, search: IkSearch | None):
+        self._given, self._search = given, search
+
+    def __iter__(self):
+        yield from self._given
+        if self._search is not None:
+            yield from self._search
+
+    @property
+    def nearest(self) -> IkSolution | None:
+        return None if self._search is None else self._search.nearest
+
+
+@dataclass
+class _Budget:
+    """A request's time limit [s] and its deadline (time.perf_counter())."""
+
+    limit: float
+    deadline: float
+
+    def remaining(self) -> float:
+        return max(self.deadline - time.perf_counter(), 0.0)
+
+
+def _needs_reference(problem: PlanProblem) -> bool:
+    """The FTL deviation (13) weighs in but the request gives no y_FTL: the planner derives it."""
+    return (problem.volume_measure == VolumeMeasure.FTL_DEVIATION and problem.weights.lambda2 > 0
+            and problem.reference_controls is None)
+
+
+def _reach_bounds(ocp: TranscribedOcp, problem: PlanProblem, lb: np.ndarray, ub: np.ndarray) -> None:
+    """Bounds of the reach rows at t_m (CONSTRAINT mode): |r - r_tar| <= tol' as |r - r_tar|^2 <=
+    tol'^2 (in the objective unit), and d3 . n_tar >= cos(tol_angle') or (q . q_tar)^2 >=
+    cos^2(tol_angle' / 2), each tolerance tightened by REACH_TIGHTENING."""
+    tightening = 1 - REACH_TIGHTENING
+    radius = tightening * problem.position_tolerance / problem.length_unit
+    ub[ocp.rows["terminal_position"]] = radius ** 2
+    angle = tightening * problem.orientation_tolerance
+    mode = OrientationMode(problem.orientation_mode)
+    if mode == OrientationMode.TANGENT:
+        lb[ocp.rows["terminal_tangent"]] = np.cos(angle)
+    if mode == OrientationMode.FULL:
+        lb[ocp.rows["terminal_quaternion"]] = np.cos(angle / 2) ** 2
+
+
+def _terminal_miss(problem: PlanProblem, result: PlanResult) -> str:
+    """Why the plan's end misses the target ('' if it does not): the tip position beyond
+    position_tolerance, and in CONSTRAINT mode the orientation beyond orientation_tolerance."""
+    misses = []
+    if not result.tip_position_error <= problem.position_tolerance:
+        misses.append(f"the tip ends {1e3 * result.tip_position_error:.3f} mm from r_tar "
+                      f"(tolerance {1e3 * problem.position_tolerance:.3f} mm)")
+    if problem.terminal_mode == TerminalMode.CONSTRAINT:
+        angle = orientation_error(problem.orientation_mode, result.backbones[-1],
+                                  problem.target_tangent, problem.target_quaternion)
+        if not angle <= problem.orientation_tolerance:
+            misses.append(f"the tip orientation is {np.degrees(angle):.3f} deg off (tolerance "
+                          f"{np.degrees(problem.orientation_tolerance):.3f} deg)")
+    return " and ".join(misses)
+
+
 def _rejected(problem, exc: InvalidProblem) -> PlanResult:
     """The INVALID_REQUEST result; must not raise whatever the (invalid) problem holds."""
     try:
@@ -421,18 +653,13 @@ def _rejected(problem, exc: InvalidProblem) -> PlanResult:
     return PlanResult(PlanStatus.INVALID_REQUEST, str(exc), request_id=request_id, length_unit=unit)
 
 
-def _angle(a, b) -> float:
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    return float(np.arctan2(np.linalg.norm(np.cross(a, b)), np.dot(a, b)))
-
-
 def _tangent_error(problem: PlanProblem, tip_tangent) -> float:
     """Angle [rad] between d3(y(1), l_1) and the targeted tangent (0 without one)."""
     mode = OrientationMode(problem.orientation_mode)
     if mode == OrientationMode.TANGENT:
-        return _angle(tip_tangent, problem.target_tangent)
+        return angle_between(tip_tangent, problem.target_tangent)
     if mode == OrientationMode.FULL:
-        return _angle(tip_tangent, np.asarray(directors(problem.target_quaternion)[2]).ravel())
+        return angle_between(tip_tangent, np.asarray(directors(problem.target_quaternion)[2]).ravel())
     if problem.path_tangents is not None:
-        return _angle(tip_tangent, np.atleast_2d(problem.path_tangents)[-1])
+        return angle_between(tip_tangent, np.atleast_2d(problem.path_tangents)[-1])
     return 0.0

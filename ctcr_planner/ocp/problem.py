@@ -35,6 +35,15 @@ class OrientationMode(enum.IntEnum):
     FULL = 2      # full tip quaternion target_quaternion, eq. (10)
 
 
+class TerminalMode(enum.IntEnum):
+    """How the final-time target enters (17) (values as in PlanRequest.msg, shifted by one there:
+    0 means "the node's parameter")."""
+
+    PENALTY = 0      # the paper's M1 (10)/(11), weighted by lambda0
+    CONSTRAINT = 1   # reach: |r(1) - r_tar| <= position_tolerance (and the orientation angle <=
+                     # orientation_tolerance) as constraints, M1 stays in the objective
+
+
 class VolumeMeasure(enum.IntEnum):
     """Working-volume measure J2 (values as in PlanRequest.msg)."""
 
@@ -64,13 +73,17 @@ class PlanProblem:
     path_positions: r_path(t) of J1 (12), shape (P, 3), P >= 1 points evenly spaced in pseudo-time
         over [0, 1] (P = 1: a fixed point); interpolated linearly to the time nodes. None: no J1.
     path_tangents: n_path(t) of J1, unit vectors, shape (P', 3), likewise; None: no tangent term.
-    volume_measure / reference_controls: J2 (13)-(15); y_FTL of (13) (needed for FTL_DEVIATION with
-        lambda2 > 0; then it must be a follow-the-leader configuration, relative angles 0 or pi).
+    volume_measure / reference_controls: J2 (13)-(15); y_FTL of (13) (for FTL_DEVIATION it must be
+        a follow-the-leader configuration, relative angles 0 or pi). None with lambda2 > 0: the
+        planner derives y_FTL from the terminal configuration (``Planner`` docstring, Reference).
     cone_axis / cone_half_angle: path constraint (16), the tip tangent stays within the half angle
         [rad] of the unit axis at every time node; cone_half_angle = 0: no constraint.
     length_unit: length [m] in which the objective is evaluated (weights and reported J refer to it).
     position_tolerance: tip position error [m] at t = 1 above which a converged plan is reported as
-        UNREACHABLE (best reachable plan).
+        UNREACHABLE (best reachable plan); in CONSTRAINT mode also the radius of the reach constraint.
+    terminal_mode: PENALTY (the paper's M1) or CONSTRAINT (reach the target within the tolerances).
+    orientation_tolerance: [rad] the tip-tangent (TANGENT) or rotation (FULL) angle allowed at t = 1
+        in CONSTRAINT mode, and the angle above which a plan is UNREACHABLE there.
     """
 
     initial_controls: np.ndarray
@@ -87,6 +100,8 @@ class PlanProblem:
     cone_half_angle: float = 0.0
     length_unit: float = 1.0
     position_tolerance: float = 1e-3
+    terminal_mode: TerminalMode = TerminalMode.PENALTY
+    orientation_tolerance: float = float(np.radians(1.0))
     request_id: str = ""
 
 
@@ -171,6 +186,10 @@ def validate_problem(problem: PlanProblem, robot, intervals: int) -> PlanProblem
                         for name in ("lambda0", "lambda1", "lambda2", "lambda3", "orientation")))
     mode = _enum("orientation_mode", OrientationMode, problem.orientation_mode)
     measure = _enum("volume_measure", VolumeMeasure, problem.volume_measure)
+    orientation_tolerance = _scalar("orientation_tolerance", problem.orientation_tolerance,
+                                    positive=True)
+    if orientation_tolerance >= np.pi:
+        raise InvalidProblem(f"orientation_tolerance must be < pi, got {orientation_tolerance}")
     checked = dict(
         initial_controls=check_controls("initial_controls", robot, problem.initial_controls),
         target_position=_vector("target_position", problem.target_position, 3),
@@ -178,7 +197,8 @@ def validate_problem(problem: PlanProblem, robot, intervals: int) -> PlanProblem
         length_unit=_scalar("length_unit", problem.length_unit, positive=True),
         position_tolerance=_scalar("position_tolerance", problem.position_tolerance, positive=True),
         cone_half_angle=_scalar("cone_half_angle", problem.cone_half_angle),
-        request_id=str(problem.request_id))
+        terminal_mode=_enum("terminal_mode", TerminalMode, problem.terminal_mode),
+        orientation_tolerance=orientation_tolerance, request_id=str(problem.request_id))
     if mode == OrientationMode.TANGENT:
         checked["target_tangent"] = _required_unit("target_tangent", problem.target_tangent, 3)
     if mode == OrientationMode.FULL:
@@ -201,8 +221,6 @@ def validate_problem(problem: PlanProblem, robot, intervals: int) -> PlanProblem
                                                        problem.reference_controls)
         if measure == VolumeMeasure.FTL_DEVIATION:
             _check_reference(robot, checked["reference_controls"])
-    elif measure == VolumeMeasure.FTL_DEVIATION and weights.lambda2 > 0:
-        raise InvalidProblem("lambda2 > 0 with the FTL deviation (13) needs reference_controls y_FTL")
     if checked["cone_half_angle"] > 0:
         if checked["cone_half_angle"] >= np.pi:
             raise InvalidProblem(f"cone_half_angle must be < pi, got {checked['cone_half_angle']}")

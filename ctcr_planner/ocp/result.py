@@ -58,7 +58,9 @@ class PlanResult:
     v_{k+1/2} of (18); backbones: forward-kinematics Backbone at every t_k (None when there is no
     plan); objective and the terms M1, J1, J2, J3 in the request's length unit (J2 is NaN for the
     FTL deviation without a reference, J1 is 0 without a path); tip_position_error [m] and
-    tip_tangent_error [rad] at t = 1 (the latter 0 when no tangent is targeted).
+    tip_tangent_error [rad] at t = 1 (the latter 0 when no tangent is targeted); final_tip_position
+    [m] the tip at t = 1 (for UNREACHABLE in reach mode the nearest reachable tip);
+    reference_controls the y_FTL of (13) the objective used (given, or derived by the planner).
     """
 
     status: PlanStatus
@@ -78,6 +80,8 @@ class PlanResult:
     rates: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     backbones: list | None = None
     length_unit: float = 1.0
+    final_tip_position: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    reference_controls: np.ndarray | None = None
     solver_state: SolverState | None = field(default=None, repr=False)
 
     def rates_at_nodes(self) -> np.ndarray:
