@@ -75,6 +75,24 @@ class Robot:
         return bool(np.all(A @ np.asarray(L, float) <= ub + tol))
 
 
+def sample_configurations(robot: Robot, count: int, rng: np.random.Generator,
+                          near_limit_share: float = 0.25, max_rotation: float = 2 * np.pi) -> np.ndarray:
+    """``count`` random controls y = [L, theta] (count x 2N) over the whole joint space: lengths
+    uniform in the bounds (9) (rejection sampling), a share of them scaled up until one exposed
+    length l_k is at 95-100 % of its maximum, rotations uniform in [-max_rotation, max_rotation].
+    For benchmarks and tests of requests users send (bench/reach.py)."""
+    n, A, ub = robot.n_tubes, *robot.length_bounds()
+    samples = []
+    while len(samples) < count:
+        L = rng.uniform(0.0, robot.max_lengths)
+        if not robot.lengths_feasible(L):
+            continue
+        if rng.uniform() < near_limit_share:
+            L *= rng.uniform(0.95, 1.0) * np.min(ub[n:] / np.maximum(A[n:] @ L, 1e-12))
+        samples.append(np.concatenate([L, rng.uniform(-max_rotation, max_rotation, n)]))
+    return np.array(samples)
+
+
 def load_robot(path: str | Path) -> Robot:
     """Read a robot YAML file (SI units, see module docstring)."""
     data = yaml.safe_load(Path(path).read_text())

@@ -37,6 +37,7 @@ import numpy as np
 from ctcr_planner.model import KinematicsError, KinematicsModel
 from ctcr_planner.model.equations import directors
 
+from .objectives import orientation_cosines
 from .problem import OrientationMode
 
 POSITION_SCALE = 1e-3            # [m]: 1 mm of tip error weighs as ...
@@ -94,9 +95,10 @@ class InverseKinematics:
         nodes = model.sweep_expressions(y, beta0)
         tip, q = nodes[0:3, -1], nodes[3:7, -1]
         d3 = directors(q)[2]
+        tangent_cosine, half_rotation_cosine2 = orientation_cosines(q, d3, tangent, quaternion)
         f = (ca.sumsqr((tip - target) / POSITION_SCALE)
-             + tangent_weight * 2 * (1 - ca.dot(d3, tangent)) / ANGLE_SCALE**2
-             + quaternion_weight * 4 * (1 - ca.dot(q, quaternion) ** 2) / ANGLE_SCALE**2
+             + tangent_weight * 2 * (1 - tangent_cosine) / ANGLE_SCALE**2
+             + quaternion_weight * 4 * (1 - half_rotation_cosine2) / ANGLE_SCALE**2
              + REGULARISATION * (ca.sumsqr((y[:n] - reference[:n]) / unit)
                                  + ca.sumsqr(y[n:] - reference[n:])))
         A = model.robot.length_bounds()[0][n:]
@@ -255,7 +257,8 @@ def orientation_error(mode, backbone, target_tangent, target_quaternion) -> floa
     if mode == OrientationMode.TANGENT:
         return angle_between(backbone.tip_tangent, target_tangent)
     if mode == OrientationMode.FULL:
-        cos_half = min(1.0, abs(float(np.dot(backbone.tip_quaternion, target_quaternion))))
+        q = backbone.tip_quaternion / np.linalg.norm(backbone.tip_quaternion)
+        cos_half = min(1.0, abs(float(np.dot(q, target_quaternion))))
         return 2 * float(np.arccos(cos_half))
     return 0.0
 

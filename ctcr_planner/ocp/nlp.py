@@ -229,8 +229,8 @@ class TranscribedOcp:
     def node_row_sizes(self) -> list:
         """(name, size) of the constraint rows of one node, in order: the BVP residual, the tube
         lengths l_k (9), the tip-tangent cone d3 . axis (16), and the reach rows of the terminal
-        constraint if the NLP has them (bound at t_m only): |r_tip - r_tar|^2 in unit^2,
-        d3 . n_tar, (q . q_tar)^2 (the cosine of half the rotation angle, squared)."""
+        constraint if the NLP has them (bound at t_m only): |r_tip - r_tar|^2 in unit^2 and the
+        two ``objectives.orientation_cosines``."""
         model = self.model
         rows = [("residual", model.nx * model.n_nodes), ("lengths", model.n_tubes), ("cone", 1)]
         if self.terminal_constraint:
@@ -271,7 +271,7 @@ class TranscribedOcp:
              obj.tangent_cone_margin(tip_d3, G["cone_axis"])]
         if self.terminal_constraint:
             g += [obj.position_penalty(tip_r, G["target_position"], unit),
-                  ca.dot(tip_d3, G["target_tangent"]), ca.dot(tip_q, G["target_quaternion"]) ** 2]
+                  *obj.orientation_cosines(tip_q, tip_d3, G["target_tangent"], G["target_quaternion"])]
         g = ca.vertcat(*g)
         outputs = ca.cse([f, g, M1, J1, J2, tip_r, tip_d3])
         return ca.Function("ocp_node", [z, p_node, node_weight, p_global], outputs)

@@ -114,6 +114,15 @@ def rate_regularisation(rates, n_tubes: int, intervals: int, unit):
     return (ca.sumsqr(length_rates) + ca.sumsqr(angle_rates)) / intervals
 
 
+def orientation_cosines(tip_quaternion, tip_tangent, target_tangent, target_quaternion):
+    """(cos of the tip tangent's angle to n_tar, cos^2 of half the tip rotation's angle to q_tar):
+    d3 . n_tar / |q|^2 and (q . q_tar)^2 / |q|^2 for a unit q_tar. The division by |q|^2 makes
+    them exact for the discretised q, whose norm drifts from 1 by ~1e-5 along the RK4 steps (at a
+    tolerance of 1 degree that drift alone would move the angle by 0.2 degrees)."""
+    norm2 = ca.sumsqr(tip_quaternion)
+    return ca.dot(tip_tangent, target_tangent) / norm2, ca.dot(tip_quaternion, target_quaternion) ** 2 / norm2
+
+
 def tangent_cone_margin(tip_tangent, axis):
     """Path constraint (16) instance: d3 . axis, required >= cos(half angle) (a smooth cone on the
     tip tangent; d3 is a unit vector, so this is the angle bound without an arccos)."""

@@ -387,7 +387,9 @@ class Planner:
         IK_TIME_SHARE of the request's time limit."""
         deadline = time.monotonic() + IK_TIME_SHARE * budget.remaining()
         aligned, reference = [], problem.reference_controls
-        if _needs_reference(problem):
+        if _needs_reference(problem) and problem.orientation_mode == OrientationMode.NONE:
+            # An FTL configuration has N + 1 free controls: it can reach a position (N = 3),
+            # generically not a position and an orientation.
             aligned = list(itertools.islice(self._ik_search(problem, deadline, True), 1))
             reference = aligned[0].controls if aligned else None
         needs_general = problem.terminal_mode == TerminalMode.CONSTRAINT or reference is None

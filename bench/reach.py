@@ -1,0 +1,112 @@
+"""Reach benchmark (issue 15): random reachable targets through the planner's reach mode.
+
+    .venv/bin/python bench/reach.py [--targets 200] [--starts 4] [--kinds position tangent full]
+                                    [--time-limit 3] [--seed 0]
+
+Targets are the tips (and for tangent/full targets the tip tangent / tip orientation) of random
+configurations over the whole joint space (``sample_configurations``: rotations in [-2 pi, 2 pi],
+a quarter of the length vectors with one exposed length at 95-100 % of its maximum), so every
+target is reachable. Starts: the section 6.1 start y(0) and ``--starts - 1`` random ones of the
+same sampler. Weights and units are planner_node's shipped defaults (lambda0 = 400, lambda2 = 50,
+lambda3 = 5 in units of 0.1 m, FTL deviation with the derived y_FTL, tolerance 1 mm and 1 deg,
+reach mode, time limit 3 s). Reports per target kind: the share SUCCEEDED within 1 mm (and 1 deg),
+the tip-error distribution, solve time p50/p95/max, IPOPT iterations, how often a fallback was
+needed (a failed start, or the straight-line plan), and every status.
+"""
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT), str(ROOT / "bench")]
+
+from machine import machine_line  # noqa: E402
+
+from ctcr_planner.model import load_robot  # noqa: E402
+from ctcr_planner.model.robot import sample_configurations  # noqa: E402
+from ctcr_planner.ocp import (OrientationMode, Planner, PlanProblem, PlanStatus,  # noqa: E402
+                              TerminalMode, Weights)
+
+PAPER_START = np.array([0.04, 0.06, 0.05, 0.5, 3.64, 3.84])
+KINDS = {"position": OrientationMode.NONE, "tangent": OrientationMode.TANGENT,
+         "full": OrientationMode.FULL}
+
+
+def reach_problem(start, backbone, kind: str) -> PlanProblem:
+    """planner_node's default request for the tip pose of ``backbone`` from ``start``."""
+    mode = KINDS[kind]
+    unit = lambda v: v / np.linalg.norm(v)   # noqa: E731 - the model's tip frame is unit to ~1e-5
+    return PlanProblem(start, backbone.tip_position, Weights(400, 0, 50, 5),
+                       orientation_mode=mode, target_tangent=unit(backbone.tip_tangent),
+                       target_quaternion=unit(backbone.tip_quaternion), length_unit=0.1,
+                       position_tolerance=1e-3, orientation_tolerance=np.radians(1.0),
+                       terminal_mode=TerminalMode.CONSTRAINT)
+
+
+def run_kind(planner, starts, targets, kind, time_limit):
+    rows = []
+    for start in starts:
+        for backbone in targets:
+            tic = time.perf_counter()
+            result = planner.solve(reach_problem(start, backbone, kind), time_limit=time_limit)
+            rows.append((result, time.perf_counter() - tic))
+    return rows
+
+
+def report(kind, rows):
+    results = [r for r, _ in rows]
+    times = np.array([t for _, t in rows])
+    errors = np.array([r.tip_position_error for r in results])
+    angles = np.degrees([r.tip_tangent_error for r in results])
+    within = [r.status == PlanStatus.SUCCEEDED and r.tip_position_error <= 1e-3
+              and (kind == "position" or np.degrees(r.tip_tangent_error) <= 1.0) for r in results]
+    fallbacks = sum("failed start" in r.message or "no optimal plan" in r.message for r in results)
+    limited = sum("time limit" in r.message or "iteration limit" in r.message for r in results)
+    statuses = {}
+    for r in results:
+        statuses[r.status.name] = statuses.get(r.status.name, 0) + 1
+    iterations = np.array([r.iterations for r in results])
+    print(f"\n{kind} targets: {len(results)} requests")
+    print(f"  SUCCEEDED within 1 mm{' and 1 deg' if kind != 'position' else ''}: "
+          f"{sum(within)} ({100 * np.mean(within):.2f} %); statuses {statuses}")
+    print(f"  tip error [mm]: p50 {1e3 * np.nanpercentile(errors, 50):.4f}, p95 "
+          f"{1e3 * np.nanpercentile(errors, 95):.4f}, max {1e3 * np.nanmax(errors):.4f}"
+          + (f"; tangent error [deg]: p95 {np.nanpercentile(angles, 95):.4f}, max "
+             f"{np.nanmax(angles):.4f}" if kind != "position" else ""))
+    print(f"  solve time [s]: p50 {np.percentile(times, 50):.3f}, p95 {np.percentile(times, 95):.3f}, "
+          f"max {times.max():.3f}")
+    print(f"  IPOPT iterations: p50 {np.percentile(iterations, 50):.0f}, max {iterations.max()}; "
+          f"fallback needed: {fallbacks}; stopped by an iteration or time limit: {limited}")
+    for r, t in rows:
+        if not (r.status == PlanStatus.SUCCEEDED and r.tip_position_error <= 1e-3):
+            print(f"    {r.status.name} {1e3 * r.tip_position_error:.3f} mm {t:.2f} s: {r.message[:200]}")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--robot", default=str(ROOT / "config" / "robots" / "table1.yaml"))
+    ap.add_argument("--targets", type=int, default=200)
+    ap.add_argument("--starts", type=int, default=4)
+    ap.add_argument("--kinds", nargs="+", default=list(KINDS), choices=list(KINDS))
+    ap.add_argument("--time-limit", type=float, default=3.0)
+    ap.add_argument("--intervals", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    print(machine_line())
+    robot = load_robot(args.robot)
+    planner = Planner(robot, intervals=args.intervals)
+    rng = np.random.default_rng(args.seed)
+    starts = [PAPER_START] + list(sample_configurations(robot, args.starts - 1, rng))
+    targets = [planner.model.solve(y) for y in sample_configurations(robot, args.targets, rng)]
+    print(f"robot {robot.name}, m = {args.intervals}, {len(targets)} targets x {len(starts)} starts, "
+          f"seed {args.seed}, time limit {args.time_limit} s")
+    for kind in args.kinds:
+        report(kind, run_kind(planner, starts, targets, kind, args.time_limit))
+
+
+if __name__ == "__main__":
+    main()
