@@ -13,8 +13,12 @@
     volume_measure: ftl_deviation         # ftl_deviation | swept_area
     orientation_mode: none                # none | tangent | full
     intervals: 10
-    time_limit: 30.0
+    time_limit: 3.0                       # per request, inverse kinematics and fallbacks included
     trajectory_duration: 5.0
-    reference_controls: [0.04, 0.06, 0.05, 0.5, 3.641592653589793, 3.641592653589793]
+    # reference_controls: y_FTL of J2 (13), [L (m), theta (rad)]; unset: per request, the
+    # follow-the-leader configuration that reaches the target. Paper 6.1's:
+    # reference_controls: [0.04, 0.06, 0.05, 0.5, 3.641592653589793, 3.641592653589793]
     length_unit: 0.1
-    position_tolerance: 0.01
+    terminal_mode: constraint             # constraint (reach within the tolerances) | penalty (M1)
+    position_tolerance: 0.001             # [m]
+    orientation_tolerance: 0.017453292519943295   # [rad], 1 degree

@@ -45,7 +45,9 @@ uint32 intervals
 # Initial controls y(0) = [L_1..L_N, theta_1..theta_N] (metres, radians); empty: the robot's current
 # joint state.
 float64[] initial_controls
-# Follow-the-leader reference controls y_FTL for J2 (eq. 13); empty: the planner's configured reference.
+# Follow-the-leader reference controls y_FTL for J2 (eq. 13); empty: the planner's configured
+# reference, or if it has none, the follow-the-leader configuration that reaches the target
+# (derived per request, see the README).
 float64[] reference_controls
 
 # Optional path constraint (16): the tip tangent stays within cone_half_angle [rad] of cone_axis
@@ -63,3 +65,17 @@ float64 position_tolerance
 
 # Wall-clock limit of the solve [s]; 0: the planner's default.
 float64 time_limit
+
+# How the target enters the problem. TERMINAL_CONSTRAINT (reach): |r(1) - r_tar| <=
+# position_tolerance and, for a tangent or full target, the tip's angle to it <=
+# orientation_tolerance are constraints at t = 1 (the planner starts from inverse-kinematics
+# solutions; an unreachable target gets STATUS_UNREACHABLE with the nearest reachable tip).
+# TERMINAL_PENALTY: the paper's penalty M1 (10)/(11), weighted by lambda0. 0: the planner's default
+# (its terminal_mode parameter).
+uint8 TERMINAL_DEFAULT=0
+uint8 TERMINAL_PENALTY=1
+uint8 TERMINAL_CONSTRAINT=2
+uint8 terminal_mode
+# Angle [rad] between the tip's and the target's tangent (orientation_mode tangent) or orientation
+# (full) allowed at t = 1 by the reach constraint; 0: the planner's default.
+float64 orientation_tolerance

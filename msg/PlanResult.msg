@@ -29,6 +29,9 @@ float64 j3                        # rate regularisation
 float64 tip_position_error
 # Angle between the tip tangent d3 and the target tangent at t = 1 [rad]; 0 when no tangent target.
 float64 tip_tangent_error
+# Tip position at t = 1 of the plan [m]; for STATUS_UNREACHABLE in the constraint terminal mode the
+# nearest reachable tip (tip_position_error is then its distance to r_tar). NaN without a plan.
+geometry_msgs/Point final_tip_position
 
 # Solver iterations and wall-clock solve time [s].
 uint32 iterations

@@ -55,7 +55,7 @@ def tangent_request() -> PlanRequest:
     request = PlanRequest(request_id="cycle", orientation_mode=PlanRequest.ORIENTATION_TANGENT,
                           lambda0=400.0, lambda2=50.0, lambda3=5.0, lambda_orientation=0.1,
                           intervals=5, length_unit=0.1, position_tolerance=0.02,
-                          initial_controls=PAPER_INITIAL_CONTROLS)
+                          initial_controls=PAPER_INITIAL_CONTROLS, time_limit=60.0)
     request.header.frame_id = "ctcr_base"
     request.target_position.x, request.target_position.z = -0.04, 0.10
     request.target_tangent.x, request.target_tangent.z = -0.6, 0.8

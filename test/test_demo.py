@@ -158,7 +158,7 @@ def read_bag(bag_dir: Path) -> dict[str, list]:
 
 
 def scalar_fields(plan: dict) -> dict:
-    return {k: v for k, v in plan.items() if k not in ("points", "header")}
+    return {k: v for k, v in plan.items() if k not in ("points", "header", "final_tip_position")}
 
 
 def same_number(a, b) -> bool:
@@ -242,6 +242,8 @@ def test_summary_json_and_bag_agree(short_run):
     recorded = read_bag(run_dir / "bag")["/plan_result"][0]
     plan = json.loads((run_dir / "plan_result.json").read_text())
     # plan_result.json is the received message, field by field, equal to the recorded one
+    recorded_tip = recorded.final_tip_position
+    assert plan["final_tip_position"] == {"x": recorded_tip.x, "y": recorded_tip.y, "z": recorded_tip.z}
     for name, value in scalar_fields(plan).items():
         assert same_number(value, getattr(recorded, name)) if isinstance(value, float) or value is None \
             else value == getattr(recorded, name), name
@@ -335,13 +337,13 @@ def test_an_unreachable_target_fails_with_a_clear_message(tmp_path, demo_domains
                        demo_env)
     status = demo.finish()
     assert status == 1, demo.output
-    assert re.search(r"^status\s+INVALID_REQUEST", demo.output, re.M), demo.output
-    assert "error: the plan failed: status INVALID_REQUEST" in demo.output
-    assert "out of reach" in demo.output
+    assert re.search(r"^status\s+UNREACHABLE", demo.output, re.M), demo.output
+    assert "error: the plan failed: status UNREACHABLE" in demo.output
+    assert "target not reached" in demo.output
     assert_nodes_stopped(demo)
     assert_nothing_left(demo)
     messages = read_bag(tmp_path / "run" / "bag")
-    assert messages["/plan_result"][0].status == 3
+    assert messages["/plan_result"][0].status == 1
     assert list(messages["/plan_request"][0].initial_controls) == pytest.approx(
         [0.045, 0.055, 0.05, 0.6, 3.5, 3.9], abs=1e-12)
     joints = dict(zip(messages["/joint_states"][0].name, messages["/joint_states"][0].position))

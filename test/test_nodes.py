@@ -31,6 +31,9 @@ from ctcr_planner.nodes import plan_messages
 from ctcr_planner.nodes.common import resolve_robot_file
 from ctcr_planner.nodes.planner_node import PlannerNode
 from ctcr_planner.nodes.sim_node import PAPER_INITIAL_CONTROLS, SimNode
+
+# Paper section 6.1 (lengths in m, note 10): y_FTL = L (0.04, 0.06, 0.05), theta (0.5, 0.5 + pi, 0.5 + pi).
+PAPER_REFERENCE_CONTROLS = [0.04, 0.06, 0.05, 0.5, 0.5 + np.pi, 0.5 + np.pi]
 from ctcr_planner.nodes.topics import COMPUTE_PLAN_SERVICE, QOS
 from ctcr_planner.ocp import Planner
 from ctcr_planner.ocp.examples import load_example
@@ -132,9 +135,12 @@ def pose(position, frame=FRAME) -> PoseStamped:
 
 
 def plan_request_6_1(request_id: str, intervals: int = INTERVALS, **fields) -> PlanRequest:
-    """Paper 6.1 as a PlanRequest, initial controls given (independent of any joint state)."""
+    """Paper 6.1 as a PlanRequest (the paper's penalty M1), initial controls given (independent of
+    any joint state)."""
     values = dict(lambda0=400.0, lambda2=50.0, lambda3=5.0, length_unit=0.1,
-                  position_tolerance=0.01, initial_controls=PAPER_INITIAL_CONTROLS)
+                  position_tolerance=0.01, initial_controls=PAPER_INITIAL_CONTROLS,
+                  reference_controls=PAPER_REFERENCE_CONTROLS,
+                  terminal_mode=PlanRequest.TERMINAL_PENALTY)
     request = PlanRequest(request_id=request_id, intervals=intervals, **{**values, **fields})
     request.header.frame_id = FRAME
     request.target_position.x, request.target_position.z = TARGET_6_1[0], TARGET_6_1[2]
@@ -262,7 +268,8 @@ def test_target_path_gives_a_path_tracking_plan(ros):
     start = shared_model(robot).solve(PAPER_INITIAL_CONTROLS)
     end = np.array([-0.001, 0.012, 0.078])
     graph = Graph(ros, planner=[Parameter("lambda0", value=5.0), Parameter("lambda2", value=0.0),
-                                Parameter("lambda_orientation", value=0.1)])
+                                Parameter("lambda_orientation", value=0.1),
+                                Parameter("terminal_mode", value="penalty")])
     graph.wait_for_joint_state()
     path = straight_path(start.tip_position, end, tangent=start.tip_tangent)
     graph.publish("target_path", path)
@@ -340,7 +347,7 @@ def test_the_default_solver_is_built_at_start_up_and_reused(ros):
     assert ros.spin_until(graph.planner.solver_ready.is_set, SOLVE_TIMEOUT), "solver never ready"
     planner = graph.planner._planners[INTERVALS]
     assert planner.build_count == 1
-    graph.publish("plan_request", plan_request_6_1("first"))
+    graph.publish("plan_request", plan_request_6_1("first", terminal_mode=PlanRequest.TERMINAL_DEFAULT))
     result = graph.next_result()
     assert result.status == PlanResult.STATUS_SUCCEEDED, result.message
     assert planner.build_count == 1 and list(graph.planner._planners) == [INTERVALS]
@@ -435,7 +442,6 @@ def bad_plan_inputs():
         ("target_pose", pose([float("inf"), 0.0, 0.1]), "inf"),
         ("target_pose", pose(TARGET_6_1, frame="world"), "frame"),
         ("target_pose", pose(TARGET_6_1, frame=""), "frame"),
-        ("target_pose", pose([0.0, 0.0, 3.0]), "out of reach"),
         ("target_path", Path(header=pose(TARGET_6_1).header), "empty"),
         ("plan_request", nan_request, "nan"),
         ("plan_request", inf_request, "inf"),

@@ -69,14 +69,18 @@ class ParamSpec:
 
 def declare_parameters(node: Node, specs: Sequence[ParamSpec]) -> None:
     """Declare every parameter of the table on ``node``. A default of ``()`` declares a string
-    array that is empty unless given (rclpy cannot infer a type from an empty list)."""
+    array, one of ``[]`` a float array, that is empty (unset) unless given (rclpy cannot infer a
+    type from an empty list)."""
+    empty_arrays = {tuple: Parameter.Type.STRING_ARRAY, list: Parameter.Type.DOUBLE_ARRAY}
     for spec in specs:
-        default = Parameter.Type.STRING_ARRAY if spec.default == () else spec.default
+        empty = type(spec.default) in empty_arrays and len(spec.default) == 0
+        default = empty_arrays[type(spec.default)] if empty else spec.default
         node.declare_parameter(spec.name, default, spec.descriptor())
 
 
-def string_list_parameter(node: Node, name: str) -> list[str]:
-    """The value of a string-array parameter declared with default ``()``."""
+def array_parameter(node: Node, name: str) -> list:
+    """The value of an array parameter declared with an empty default (``()`` or ``[]``): [] while
+    unset."""
     return list(node.get_parameter_or(name, Parameter(name, value=[])).value)
 
 

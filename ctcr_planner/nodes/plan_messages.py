@@ -19,7 +19,7 @@ from ctcr_planner.model.joints import controls_to_joints, joint_names
 from ctcr_planner.msg import ControlPoint, PlanProgress, PlanRequest
 from ctcr_planner.msg import PlanResult as PlanResultMsg
 from ctcr_planner.ocp import (InvalidProblem, OrientationMode, PlanProblem, PlanResult, PlanStatus,
-                              SolveProgress, VolumeMeasure, Weights)
+                              SolveProgress, TerminalMode, VolumeMeasure, Weights)
 from ctcr_planner.ocp.grid import resample_directions, resample_in_time
 
 QUATERNION_NORM_TOLERANCE = 1e-3
@@ -78,15 +78,32 @@ def _enum(kind, value, name: str):
                              f"{[int(v) for v in kind]})") from exc
 
 
+TERMINAL_MODES = {PlanRequest.TERMINAL_PENALTY: TerminalMode.PENALTY,
+                  PlanRequest.TERMINAL_CONSTRAINT: TerminalMode.CONSTRAINT}
+
+
+def _terminal_mode(value: int, default: TerminalMode) -> TerminalMode:
+    """PlanRequest.terminal_mode as a TerminalMode (TERMINAL_DEFAULT: ``default``)."""
+    if value == PlanRequest.TERMINAL_DEFAULT:
+        return default
+    if value not in TERMINAL_MODES:
+        raise InvalidProblem(f"terminal_mode: unknown value {value} (allowed "
+                             f"{[PlanRequest.TERMINAL_DEFAULT, *TERMINAL_MODES]})")
+    return TERMINAL_MODES[value]
+
+
 def problem_from_request(msg: PlanRequest, request_id: str, *, initial_controls,
-                         reference_controls, position_tolerance: float,
-                         length_unit: float) -> PlanProblem:
+                         reference_controls, position_tolerance: float, length_unit: float,
+                         terminal_mode: TerminalMode = TerminalMode.PENALTY,
+                         orientation_tolerance: float = float(np.radians(1.0))) -> PlanProblem:
     """The PlanProblem of a PlanRequest (SI). The keyword arguments are the planner's defaults:
     ``initial_controls`` is used when the request has none (the robot's joint state),
-    ``reference_controls`` when it leaves them empty, ``position_tolerance`` and ``length_unit``
-    when they are 0. The path's orientations are read only if ``path_has_tangents``. Raises
-    InvalidProblem for malformed message fields."""
+    ``reference_controls`` (None: derived by the planner) when it leaves them empty,
+    ``terminal_mode`` for TERMINAL_DEFAULT, ``position_tolerance``, ``length_unit`` and
+    ``orientation_tolerance`` when they are 0. The path's orientations are read only if
+    ``path_has_tangents``. Raises InvalidProblem for malformed message fields."""
     mode = _enum(OrientationMode, msg.orientation_mode, "orientation_mode")
+    reference = msg.reference_controls if len(msg.reference_controls) else reference_controls
     problem = PlanProblem(
         initial_controls=np.array(msg.initial_controls if len(msg.initial_controls) else
                                   initial_controls, float),
@@ -94,11 +111,12 @@ def problem_from_request(msg: PlanRequest, request_id: str, *, initial_controls,
         weights=Weights(msg.lambda0, msg.lambda1, msg.lambda2, msg.lambda3, msg.lambda_orientation),
         orientation_mode=mode,
         volume_measure=_enum(VolumeMeasure, msg.volume_measure, "volume_measure"),
-        reference_controls=np.array(msg.reference_controls if len(msg.reference_controls) else
-                                    reference_controls, float),
+        reference_controls=None if reference is None else np.array(reference, float),
         cone_half_angle=msg.cone_half_angle,
         length_unit=msg.length_unit or length_unit,
         position_tolerance=msg.position_tolerance or position_tolerance,
+        terminal_mode=_terminal_mode(msg.terminal_mode, terminal_mode),
+        orientation_tolerance=msg.orientation_tolerance or orientation_tolerance,
         request_id=request_id)
     if mode == OrientationMode.TANGENT:
         problem.target_tangent = np.array([msg.target_tangent.x, msg.target_tangent.y,
@@ -156,7 +174,9 @@ def request_from_problem(problem: PlanProblem, intervals: int, frame_id: str) ->
         reference_controls=([] if problem.reference_controls is None
                             else [float(v) for v in problem.reference_controls]),
         cone_half_angle=float(problem.cone_half_angle), length_unit=float(problem.length_unit),
-        position_tolerance=float(problem.position_tolerance))
+        position_tolerance=float(problem.position_tolerance),
+        terminal_mode={mode: value for value, mode in TERMINAL_MODES.items()}[problem.terminal_mode],
+        orientation_tolerance=float(problem.orientation_tolerance))
     request.header.frame_id = frame_id
     if problem.target_tangent is not None:
         request.target_tangent = _vector3(problem.target_tangent)
@@ -191,6 +211,7 @@ def result_message(result: PlanResult, header: Header, n_tubes: int) -> PlanResu
         request_id=result.request_id, header=header, status=int(status), message=result.message,
         objective=result.objective, m1=result.M1, j1=result.J1, j2=result.J2, j3=result.J3,
         tip_position_error=result.tip_position_error, tip_tangent_error=result.tip_tangent_error,
+        final_tip_position=_point(result.final_tip_position),
         iterations=result.iterations, solve_time=result.solve_time, n_tubes=n_tubes,
         points=_control_points(result, n_tubes) if status in
         (PlanStatus.SUCCEEDED, PlanStatus.UNREACHABLE, PlanStatus.TIME_LIMIT) else [])

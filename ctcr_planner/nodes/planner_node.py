@@ -16,12 +16,15 @@ says it explicitly (``path_has_tangents``); its zero fields (intervals, length_u
 position_tolerance, time_limit) take the parameters.
 
 Every request gets exactly one ``plan_result``. Checks that need no solver (frame, finite and
-well-formed fields, joint state, reach) answer INVALID_REQUEST at once and leave a running solve
+well-formed fields, joint state) answer INVALID_REQUEST at once and leave a running solve
 alone. Valid requests are solved one at a time in a worker thread (the executor never blocks);
 a new valid request preempts the running or queued one, which is answered PREEMPTED. At start-up
 the worker first builds the solver of the default configuration (parameters intervals and
 volume_measure; logged when ready), so the first plan is fast; earlier requests wait for it.
-Progress is published on ``plan_progress`` from the solver's iteration callback. Plans (SUCCEEDED and
+Progress is published on ``plan_progress`` from the solver's iteration callback. By default (terminal_mode constraint) a target is reached
+within position_tolerance (1 mm) and orientation_tolerance (1 deg), or answered UNREACHABLE
+with a plan to the nearest reachable tip; y_FTL is derived per request unless the
+reference_controls parameter sets one (ctcr_planner.ocp.planner, Reach). Plans (SUCCEEDED and
 UNREACHABLE, the best reachable plan) are published as ``planned_trajectory`` and
 ``planned_backbone`` markers before their result, all in the frame the request was validated in.
 The trajectory's point k < m carries the velocity of the interval [t_k, t_{k+1}] (the plan's y(t)
@@ -59,24 +62,23 @@ from ctcr_planner.model.joints import joints_to_controls, order_by_name
 from ctcr_planner.msg import PlanProgress, PlanRequest
 from ctcr_planner.msg import PlanResult as PlanResultMsg
 from ctcr_planner.ocp import (InvalidProblem, OrientationMode, Planner, PlanProblem, PlanResult,
-                              PlanStatus, VolumeMeasure)
+                              PlanStatus, TerminalMode, VolumeMeasure)
 from ctcr_planner.ocp.problem import check_controls, validate_problem
 from ctcr_planner.srv import ComputePlan
 
-from .common import (DEFAULT_ROBOT_FILE, ParamSpec, check_choice, declare_parameters,
-                     resolve_robot_file, run_node, usage_text)
+from .common import (DEFAULT_ROBOT_FILE, ParamSpec, array_parameter, check_choice,
+                     declare_parameters, resolve_robot_file, run_node, usage_text)
 from .markers import plan_markers
 from .plan_messages import (position_array, problem_from_request, progress_message, result_message,
                             trajectory_message, z_axis)
 from .topics import COMPUTE_PLAN_SERVICE, QOS
 
-# Paper section 6.1 (lengths in m, note 10): y_FTL = L (0.04, 0.06, 0.05), theta (0.5, 0.5 + pi, 0.5 + pi).
-PAPER_REFERENCE_CONTROLS = [0.04, 0.06, 0.05, 0.5, 0.5 + np.pi, 0.5 + np.pi]
 WEIGHT_RANGE = (0.0, 1e6)
 MAX_INTERVALS = 200
 VOLUME_MEASURES = {"ftl_deviation": VolumeMeasure.FTL_DEVIATION, "swept_area": VolumeMeasure.SWEPT_AREA}
 ORIENTATION_MODES = {"none": OrientationMode.NONE, "tangent": OrientationMode.TANGENT,
                      "full": OrientationMode.FULL}
+TERMINAL_MODES = {"constraint": TerminalMode.CONSTRAINT, "penalty": TerminalMode.PENALTY}
 
 PARAMETERS = (
     ParamSpec("robot_file", DEFAULT_ROBOT_FILE,
@@ -97,18 +99,26 @@ PARAMETERS = (
               "tip orientation target of target_pose/target_path: none, tangent (z axis), full",
               choices=tuple(ORIENTATION_MODES)),
     ParamSpec("intervals", 10, "number m of pseudo-time intervals", (1, MAX_INTERVALS)),
-    ParamSpec("time_limit", 30.0, "wall-clock limit of a solve [s]", (0.01, 3600.0)),
+    ParamSpec("time_limit", 3.0, "wall-clock limit of a request [s] (inverse kinematics, solves "
+              "and fallbacks)", (0.01, 3600.0)),
     ParamSpec("trajectory_duration", 5.0,
               "duration of the published trajectory: time_from_start = t * duration [s]",
               (0.01, 3600.0)),
-    ParamSpec("reference_controls", PAPER_REFERENCE_CONTROLS,
-              "follow-the-leader reference y_FTL = [L (m), theta (rad)] of J2 (13) "
-              "(default: paper 6.1's)"),
+    ParamSpec("reference_controls", [],
+              "follow-the-leader reference y_FTL = [L (m), theta (rad)] of J2 (13); empty: per "
+              "request, the follow-the-leader configuration that reaches the target"),
     ParamSpec("length_unit", 0.1,
               "length [m] in which the objective and the weights are evaluated (paper: 0.1 m)",
               (1e-6, 1e3)),
-    ParamSpec("position_tolerance", 0.01,
-              "tip error [m] at t = 1 above which a converged plan is UNREACHABLE", (1e-9, 10.0)),
+    ParamSpec("terminal_mode", "constraint",
+              "how the target enters: constraint (reach it within the tolerances) or penalty "
+              "(the paper's M1, eqs. (10)/(11))", choices=tuple(TERMINAL_MODES)),
+    ParamSpec("position_tolerance", 0.001,
+              "tip error [m] allowed at t = 1 (the reach constraint; beyond it a plan is "
+              "UNREACHABLE)", (1e-9, 10.0)),
+    ParamSpec("orientation_tolerance", float(np.radians(1.0)),
+              "tip tangent/orientation angle [rad] allowed at t = 1 by the reach constraint",
+              (1e-6, 3.14)),
 )
 
 INTERFACES = (
@@ -188,7 +198,8 @@ class PlannerNode(Node):
             reason = check_choice(PARAMETERS, parameter.name, parameter.value)
             if parameter.name == "frame_id" and not parameter.value:
                 reason = "frame_id must not be empty"
-            if parameter.name == "reference_controls" and self.robot is not None:
+            if (parameter.name == "reference_controls" and self.robot is not None
+                    and parameter.value is not None and len(parameter.value)):
                 reason = self._reference_problem(parameter.value)
             if reason:
                 return SetParametersResult(successful=False, reason=reason)
@@ -292,27 +303,20 @@ class PlannerNode(Node):
                                  "request gives no initial_controls")
         problem = problem_from_request(
             request, request_id, initial_controls=self._joint_controls,
-            reference_controls=self._parameter("reference_controls"),
+            reference_controls=array_parameter(self, "reference_controls") or None,
             position_tolerance=self._parameter("position_tolerance"),
-            length_unit=self._parameter("length_unit"))
+            length_unit=self._parameter("length_unit"),
+            terminal_mode=TERMINAL_MODES[self._parameter("terminal_mode")],
+            orientation_tolerance=self._parameter("orientation_tolerance"))
         intervals = int(request.intervals) or self._parameter("intervals")
         if intervals > MAX_INTERVALS:
             raise InvalidProblem(f"intervals: at most {MAX_INTERVALS}, got {intervals}")
         problem = validate_problem(problem, self.robot, intervals)
-        self._check_reach(problem.target_position)
         time_limit = request.time_limit or self._parameter("time_limit")
         if not time_limit > 0:
             raise InvalidProblem(f"time_limit must be > 0 s, got {time_limit}")
         return PlanJob(request_id, problem, frame, intervals, time_limit,
                        self._parameter("trajectory_duration"), received)
-
-    def _check_reach(self, target: np.ndarray) -> None:
-        """No configuration puts the tip farther from the base than tube 1's maximum length."""
-        reach = float(self.robot.max_lengths[0])
-        if np.linalg.norm(target) > reach:
-            raise InvalidProblem(f"target {np.round(target, 4).tolist()} m is out of reach: "
-                                 f"{np.linalg.norm(target):.4f} m from the base, the robot reaches "
-                                 f"at most {reach:.4f} m")
 
     def _submit(self, job: PlanJob) -> None:
         """Queue ``job``; a queued job is answered PREEMPTED, a running one is asked to stop."""
@@ -350,7 +354,8 @@ class PlannerNode(Node):
         start = time.monotonic()
         try:
             self._planner(intervals).built_nlp(PlanProblem(
-                np.zeros(2 * self.n_tubes), np.zeros(3), volume_measure=measure))
+                np.zeros(2 * self.n_tubes), np.zeros(3), volume_measure=measure,
+                terminal_mode=TERMINAL_MODES[self._parameter("terminal_mode")]))
         except Exception as exc:  # noqa: BLE001 -- a request then builds (and reports) it
             self.get_logger().error(f"building the default solver failed: {exc!r}")
         else:

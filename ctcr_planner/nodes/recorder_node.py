@@ -17,7 +17,7 @@ from rclpy.node import Node
 from ctcr_planner.bag.recorder import BagRecorder
 from ctcr_planner.msg import RecordingStatus
 
-from .common import (STARTUP_ERRORS, ParamSpec, declare_parameters, run_node, string_list_parameter,
+from .common import (STARTUP_ERRORS, ParamSpec, declare_parameters, run_node, array_parameter,
                      usage_text)
 from .topics import QOS, RECORDING_STATUS_TOPIC
 
@@ -57,8 +57,8 @@ class RecorderNode(Node):
         own_status = f"^{re.escape(self._status_pub.topic_name)}$"
         self.recorder = BagRecorder(
             self, param("bag").value or default_bag_dir(),
-            include=string_list_parameter(self, "include"),
-            exclude=[*string_list_parameter(self, "exclude"), own_status],
+            include=array_parameter(self, "include"),
+            exclude=[*array_parameter(self, "exclude"), own_status],
             compression=param("compression").value, chunk_size=param("chunk_size").value,
             discovery_period=param("discovery_period").value,
             flush_period=param("flush_period").value, queue_depth=param("queue_depth").value)

@@ -13,7 +13,7 @@ from rclpy.node import Node
 from ctcr_planner.bag.reader import BagError
 from ctcr_planner.bag.replay import BagReplayer
 
-from .common import (STARTUP_ERRORS, ParamSpec, declare_parameters, run_node, string_list_parameter,
+from .common import (STARTUP_ERRORS, ParamSpec, declare_parameters, run_node, array_parameter,
                      usage_text)
 
 PARAMETERS = (
@@ -42,7 +42,7 @@ class ReplayNode(Node):
             raise BagError("parameter 'bag' is required (--ros-args -p bag:=DIR)")
         self.replayer = BagReplayer(
             self, bag, rate=param("rate").value, start_offset=param("start_offset").value,
-            topics=string_list_parameter(self, "topics") or None, loop=param("loop").value,
+            topics=array_parameter(self, "topics") or None, loop=param("loop").value,
             wait_for_subscribers=param("wait_for_subscribers").value)
         self.replayer.start()
 

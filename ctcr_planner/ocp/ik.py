@@ -185,10 +185,8 @@ class InverseKinematics:
         answer = self._solver(x0=x0, p=p, lbx=self._lbx, lbg=lbg, ubg=ubg)
         x = np.asarray(answer["x"]).ravel()
         y, beta0 = x[:2 * n].copy(), x[2 * n:]
-        y[:n] = np.maximum(y[:n], 0.0)          # IPOPT's bound relaxation (~1e-8 relative)
+        y[:n] = self._inside_length_bounds(y[:n])
         y[n:] = nearest_equivalent(y[n:], start[n:])
-        if not self.model.robot.lengths_feasible(y[:n], tol=1e-12):
-            return None
         try:
             backbone = self.model.solve(y, beta0=beta0)
         except KinematicsError:
@@ -199,6 +197,15 @@ class InverseKinematics:
                           float(np.linalg.norm(backbone.tip_position - target.position)),
                           orientation_error(target.mode, backbone, target.tangent, target.quaternion),
                           distance)
+
+
+    def _inside_length_bounds(self, L: np.ndarray) -> np.ndarray:
+        """L projected into the bounds (9) that IPOPT relaxes by ~1e-8 relative: L >= 0, then
+        scaled down until every exposed length l_k <= its maximum."""
+        L = np.maximum(L, 0.0)
+        n, (A, ub) = self.n_tubes, self.model.robot.length_bounds()
+        exposed = A[n:] @ L
+        return L * min(1.0, float(np.min(ub[n:] / np.maximum(exposed, 1e-300))))
 
 
 @dataclass(frozen=True)

@@ -227,7 +227,7 @@ class Planner:
             state = self._warm_state(warm_start, built)
         except InvalidProblem as exc:
             return _rejected(problem, exc)
-        budget = _Budget(limit, start + limit)
+        budget = _Budget(limit, time.perf_counter() + limit)   # the limit covers solving, not builds
         terminals, reference = self._terminals_and_reference(problem, budget)
         problem = dataclasses.replace(problem, reference_controls=reference)
         if problem.terminal_mode == TerminalMode.CONSTRAINT:
