@@ -15,7 +15,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 from ctcr_planner.bag.recorder import BagRecorder, TopicFilter
-from ctcr_planner.bag.schema import message_definition
+from ctcr_planner.bag.schema import message_schema
 
 MESSAGES_PER_TOPIC = 3
 EXCLUDE = ["^/rosout$", "^/parameter_events$"]
@@ -108,8 +108,8 @@ def test_mcap_layout_is_rosbag2s(recorded):
     assert summary.chunk_indexes, "chunked"
     schemas = {s.name: s for s in summary.schemas.values()}
     for schema in schemas.values():
-        assert schema.encoding == "ros2msg"
-        assert schema.data.decode() == message_definition(schema.name)
+        assert (schema.encoding, schema.data.decode()) == \
+            ("ros2msg", message_schema(schema.name).text)
     assert "MSG: ctcr_planner/ControlPoint\n" in schemas["ctcr_planner/msg/PlanResult"].data.decode()
     for channel in summary.channels.values():
         assert channel.message_encoding == "cdr"

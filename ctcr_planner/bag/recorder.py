@@ -1,9 +1,14 @@
 """Record ROS 2 topics as raw CDR into a rosbag2-compatible MCAP bag.
 
 A bag is a directory ``<bag>/`` holding ``<bag>_0.mcap`` and ``metadata.yaml``, written as Jazzy's
-rosbag2 MCAP storage writes them: profile ``ros2``, one ``ros2msg`` schema per type, one ``cdr``
-channel per topic with ``offered_qos_profiles`` and ``topic_type_hash``, receive time as log
-time, send time as publish time, and the ``rosbag2`` metadata record.
+rosbag2 MCAP storage writes them: profile ``ros2``, one ``ros2msg`` schema per type (``ros2idl`` where the
+type has no ``.msg``, see schema.py), one ``cdr`` channel per topic with ``offered_qos_profiles``
+and ``topic_type_hash``, receive time as log time, send time as publish time, and the ``rosbag2``
+metadata record.
+
+One topic cannot stop the others: a topic whose type has no Python class or no definition is
+skipped with a warning naming it (each such topic, again if its types change), and a message
+that cannot be written is counted and logged for its topic while every other topic goes on.
 
 Durability: every byte the MCAP writer emits goes straight to the operating system, and the
 writer emits a chunk only when it closes (full, or ``flush_period`` old). A recorder that is
@@ -25,7 +30,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from .metadata import TopicStats, bag_metadata, write_metadata_file
 from .qos import dump_yaml, qos_list_yaml
-from .schema import UnknownTypeError, message_class, message_definition
+from .schema import (UnknownTypeError, first_source, message_class, message_schema,
+                     node_type_sources, share_source)
 
 COMPRESSION = {"none": CompressionType.NONE, "zstd": CompressionType.ZSTD}
 LIBRARY = "ctcr_planner recorder (mcap-python)"
@@ -69,7 +75,9 @@ class TopicFilter:
 class _Topic:
     stats: TopicStats
     subscription: object
+    schema_id: int
     channel_id: int | None = None
+    failed: int = 0   # messages that could not be written
 
 
 def subscription_qos(offered: list[QoSProfile], depth: int) -> QoSProfile:
@@ -101,6 +109,7 @@ class BagRecorder:
         self._filter = TopicFilter(include, exclude)
         self._depth = queue_depth
         self._topics: dict[str, _Topic] = {}
+        self._skipped: dict[str, tuple[str, ...]] = {}   # topic -> its types when skipped
         self._schemas: dict[str, int] = {}
         self._lock = threading.Lock()
         self._first_ns = self._last_ns = 0
@@ -134,39 +143,60 @@ class BagRecorder:
         if self._closed:
             return
         for topic, types in self.node.get_topic_names_and_types():
-            if topic in self._topics or not self._filter(topic):
+            types = tuple(types)
+            if topic in self._topics or self._skipped.get(topic) == types or \
+                    not self._filter(topic):
                 continue
             if len(types) != 1:
-                self._log.warning(f"not recording {topic}: several types {types}", once=True)
+                self._skip(topic, types, f"several types {list(types)}")
                 continue
-            offered = [i.qos_profile for i in self.node.get_publishers_info_by_topic(topic)]
-            if offered:
-                self._subscribe(topic, types[0], offered)
+            publishers = self.node.get_publishers_info_by_topic(topic)
+            if publishers:
+                self._subscribe(topic, types[0], publishers)
 
-    def _subscribe(self, topic: str, type_name: str, offered: list[QoSProfile]) -> None:
+    def _skip(self, topic: str, types: tuple[str, ...], reason: str) -> None:
+        """Leave ``topic`` out until its types change, with a warning."""
+        self._skipped[topic] = types
+        self._log.warning(f"not recording {topic}: {reason}")
+
+    def _subscribe(self, topic: str, type_name: str, publishers) -> None:
         try:
             msg_type = message_class(type_name)
         except UnknownTypeError as exc:
-            self._log.warning(f"not recording {topic}: {exc}", once=True)
+            self._skip(topic, (type_name,), str(exc))
             return
-        qos = subscription_qos(offered, self._depth)
+        qos = subscription_qos([i.qos_profile for i in publishers], self._depth)
+        # subscribed first: the node's type description service then holds the type's sources
         sub = self.node.create_subscription(
             msg_type, topic, functools.partial(self._on_message, topic), qos, raw=True)
-        self._topics[topic] = _Topic(TopicStats(topic, type_name), sub)
+        try:
+            schema_id = self._schema_id(type_name, str(publishers[0].topic_type_hash))
+        except UnknownTypeError as exc:
+            self.node.destroy_subscription(sub)
+            self._skip(topic, (type_name,), str(exc))
+            return
+        self._topics[topic] = _Topic(TopicStats(topic, type_name), sub, schema_id)
+        self._skipped.pop(topic, None)
         self._log.info(f"recording {topic} [{type_name}] ({qos.reliability.name.lower()}, "
                        f"{qos.durability.name.lower()})")
+
+    def _schema_id(self, type_name: str, type_hash: str) -> int:
+        """The MCAP schema of ``type_name`` (registered once per type)."""
+        if type_name not in self._schemas:
+            source = first_source(share_source,
+                                  node_type_sources(self.node, type_name, type_hash))
+            schema = message_schema(type_name, source)
+            self._schemas[type_name] = self._writer.register_schema(
+                name=type_name, encoding=schema.encoding, data=schema.text.encode("utf-8"))
+        return self._schemas[type_name]
 
     def _register_channel(self, topic: _Topic) -> int:
         stats = topic.stats
         infos = self.node.get_publishers_info_by_topic(stats.name)
         stats.offered_qos = [i.qos_profile for i in infos]
         stats.type_hash = str(infos[0].topic_type_hash) if infos else ""
-        if stats.type not in self._schemas:
-            text = message_definition(stats.type)
-            self._schemas[stats.type] = self._writer.register_schema(
-                name=stats.type, encoding="ros2msg", data=text.encode("utf-8"))
         return self._writer.register_channel(
-            topic=stats.name, message_encoding="cdr", schema_id=self._schemas[stats.type],
+            topic=stats.name, message_encoding="cdr", schema_id=topic.schema_id,
             metadata={"offered_qos_profiles": qos_list_yaml(stats.offered_qos),
                       "topic_type_hash": stats.type_hash})
 
@@ -175,16 +205,27 @@ class BagRecorder:
             if self._closed:
                 return
             topic = self._topics[topic_name]
-            if topic.channel_id is None:
-                topic.channel_id = self._register_channel(topic)
-            received = info["received_timestamp"]
-            self._writer.add_message(channel_id=topic.channel_id, log_time=received,
-                                     publish_time=info["source_timestamp"], data=bytes(data))
-            self._first_ns = min(self._first_ns, received) if self._count else received
-            self._last_ns = max(self._last_ns, received)
-            self._count += 1
-            topic.stats.message_count += 1
-            self._unflushed = True
+            try:
+                self._write(topic, data, info)
+            except Exception as exc:   # one topic's fault must not end the spin of all
+                topic.failed += 1
+                if topic.failed == 1:
+                    self._log.error(f"cannot record {topic_name}: {exc!r} (its further "
+                                    "failures are counted; the other topics go on)")
+
+    def _write(self, topic: _Topic, data: bytes, info) -> None:
+        """Write one message: log time = receive time, publish time = the publisher's send time
+        (rmw MessageInfo, as rosbag2's recorder takes them)."""
+        if topic.channel_id is None:
+            topic.channel_id = self._register_channel(topic)
+        received = info["received_timestamp"]
+        self._writer.add_message(channel_id=topic.channel_id, log_time=received,
+                                 publish_time=info["source_timestamp"], data=bytes(data))
+        self._first_ns = min(self._first_ns, received) if self._count else received
+        self._last_ns = max(self._last_ns, received)
+        self._count += 1
+        topic.stats.message_count += 1
+        self._unflushed = True
 
     def flush(self) -> None:
         """Close the open chunk now (a crash after this loses nothing written so far)."""
@@ -214,5 +255,8 @@ class BagRecorder:
         self._file.close()
         write_metadata_file(self.bag_dir, metadata)
         per_topic = ", ".join(f"{n}: {c}" for n, c in self.counts().items()) or "no topics"
+        failed = "".join(f"; {t.stats.name}: {t.failed} messages could not be written"
+                         for t in self._topics.values() if t.failed)
+        skipped = f"; not recorded: {', '.join(self._skipped)}" if self._skipped else ""
         self._log.info(f"stopped recording {self.bag_dir}: {metadata['message_count']} messages "
-                       f"({per_topic})")
+                       f"({per_topic}){failed}{skipped}")
