@@ -40,7 +40,8 @@ install(DIRECTORY ctcr_planner/
   PATTERN "*.pyc" EXCLUDE
   PATTERN ".*" EXCLUDE)
 
-# ros2 run looks for executables in lib/<package>/.
+# ros2 run looks for executables in lib/<package>/. Each launcher puts its own prefix on
+# AMENT_PREFIX_PATH when it is missing (started without a sourced environment).
 find_package(Python3 REQUIRED COMPONENTS Interpreter)
 set(ctcr_executables
   "planner_node=ctcr_planner.nodes.planner_node"
@@ -55,6 +56,8 @@ foreach(entry IN LISTS ctcr_executables)
   file(WRITE "${launcher}"
     "#!${Python3_EXECUTABLE}\n"
     "import sys\n"
+    "from ctcr_planner.ros2_run import add_own_prefix\n"
+    "add_own_prefix(__file__)  # before any ament index lookup\n"
     "from ${module} import main\n"
     "sys.exit(main())\n")
   # exec bit on the build-tree file: --symlink-install links to it.

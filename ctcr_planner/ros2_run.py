@@ -35,3 +35,15 @@ def ros2_run_executable(package: str, executable: str) -> Path:
         raise LookupError(f"ros2 run would find {[str(h) for h in hits]} for {executable!r} "
                           f"under {get_package_prefix(package)}/lib/{package}")
     return hits[0]
+
+
+def add_own_prefix(launcher: str) -> None:
+    """Put the install prefix of ``launcher`` (``<prefix>/lib/<package>/<executable>``, its path
+    as started: a ``--symlink-install`` link is not followed) on ``AMENT_PREFIX_PATH`` if it is
+    not there, last: a launcher started without a sourced environment still finds its package's
+    share files and the interfaces installed with it (the venv's ROS)."""
+    prefix = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(launcher))))
+    marker = Path(prefix, "share", "ament_index", "resource_index", "packages", PACKAGE)
+    paths = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    if marker.is_file() and prefix not in paths:
+        os.environ["AMENT_PREFIX_PATH"] = os.pathsep.join([*paths, prefix])
