@@ -1,6 +1,7 @@
 """Test traffic for the bag tests: one publisher per topic of the ROS graph contract
-(doc/ARCHITECTURE.md, with its types and QoS), messages with distinct values, and a comparison of
-decoded messages (rclpy, rosbags or mcap_ros2 objects) field by field against the originals.
+(doc/ARCHITECTURE.md, with its types and QoS), messages with distinct values, a recording of
+them, and a comparison of decoded messages (rclpy, rosbags or mcap_ros2 objects) field by field
+against the originals.
 """
 
 from __future__ import annotations
@@ -8,7 +9,8 @@ from __future__ import annotations
 import copy
 import math
 import numbers
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from pathlib import Path as FilePath
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
@@ -21,6 +23,7 @@ from std_msgs.msg import ColorRGBA, Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
+from ctcr_planner.bag.recorder import BagRecorder
 from ctcr_planner.msg import ControlPoint, ExecutionStatus, PlanProgress, PlanRequest, PlanResult
 
 N_TUBES = 3
@@ -128,6 +131,39 @@ TOPICS = {
     "tip_pose": (PoseStamped, qos(10)),
     "execution_status": (ExecutionStatus, qos(10, latched=True)),
 }
+
+MESSAGES_PER_TOPIC = 3
+EXCLUDE = ["^/rosout$", "^/parameter_events$"]
+
+
+def record_traffic(ros, bag_dir: FilePath, per_topic: int = MESSAGES_PER_TOPIC, gap: float = 0.0,
+                   topics: dict = TOPICS, message: Callable = make_message, recorder_node=None,
+                   **recorder_options) -> dict[str, list]:
+    """Publish ``per_topic`` messages (``message(topic, i)``) on every topic of ``topics`` into a
+    recorder (on ``recorder_node``, default a new node) once it has subscribed or skipped each;
+    returns the messages sent per topic of those it subscribed, after they are all written."""
+    user = ros.node("user")
+    publishers = {t: user.create_publisher(cls, t, q) for t, (cls, q) in topics.items()}
+    recorder = BagRecorder(recorder_node or ros.node("recorder"), bag_dir, exclude=EXCLUDE,
+                           discovery_period=0.05, **recorder_options)
+
+    def decided() -> set[str]:
+        return {t for t in topics if "/" + t in {*recorder.counts(), *recorder.skipped()}}
+    assert ros.spin_until(lambda: decided() == set(topics)), recorder.counts()
+    publishers = {t: p for t, p in publishers.items() if "/" + t in recorder.counts()}
+    for pub in publishers.values():
+        assert ros.wait_for_subscribers(pub), pub.topic_name
+    sent = {t: [] for t in publishers}
+    for i in range(per_topic):
+        for topic, pub in publishers.items():
+            msg = message(topic, i)
+            pub.publish(msg)
+            sent[topic].append(msg)
+            ros.spin_for(gap) if gap else ros.executor.spin_once(timeout_sec=0)
+    total = per_topic * len(publishers)
+    assert ros.spin_until(lambda: recorder.message_count >= total), recorder.counts()
+    recorder.close()
+    return sent
 
 
 def as_received(msg):

@@ -32,10 +32,11 @@ def ros_localhost(request, monkeypatch, process_env):
     return request.getfixturevalue("ros")
 
 
-def start_recorder(bag, env, log_path, **params):
-    """recorder_node (the installed launcher) recording TOPIC into ``bag``."""
+def start_recorder(bag, env, log_path, topics=(TOPIC,), **params):
+    """recorder_node (the installed launcher) recording ``topics`` into ``bag``."""
+    include = ",".join(f"'^{t}$'" for t in topics)
     args = [str(ros2_run_executable(PACKAGE, "recorder_node")), "--ros-args", "-p", f"bag:={bag}",
-            "-p", f"include:=['^{TOPIC}$']", "-p", "discovery_period:=0.1"]
+            "-p", f"include:=[{include}]", "-p", "discovery_period:=0.1"]
     for name, value in params.items():
         args += ["-p", f"{name}:={value}"]
     return subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL,
@@ -101,6 +102,27 @@ def test_sigterm_finishes_the_bag_and_exits_0(ros_localhost, process_env, tmp_pa
     assert _numbers(Bag(bag).messages()) == list(range(50))
     text = log.read_text()
     assert "stopped recording" in text and f"{TOPIC}: 50" in text, text
+
+
+def test_launcher_without_ament_prefix_path_records_a_full_session(ros_localhost, process_env,
+                                                                   tmp_path):
+    """``env -u AMENT_PREFIX_PATH <prefix>/lib/ctcr_planner/recorder_node``: the launcher puts its
+    own prefix on the ament path. Its type description service is off, so that prefix's share
+    directories are the only source of schemas: without the prefix, /rosout and TOPIC would be
+    skipped (before, the first /rosout message killed the recorder)."""
+    env = {k: v for k, v in process_env.items() if k != "AMENT_PREFIX_PATH"}
+    bag, log = tmp_path / "unsourced", tmp_path / "recorder.log"
+    process = start_recorder(bag, env, log, topics=(TOPIC, "/rosout"),
+                             start_type_description_service="false")
+    try:
+        publish_into_recorder(ros_localhost, process, log, count=50)
+    finally:
+        process.send_signal(signal.SIGTERM)
+        assert process.wait(20) == 0, log.read_text()
+    recorded = Bag(bag)
+    assert _numbers(recorded.messages([TOPIC])) == list(range(50))
+    assert recorded.topics["/rosout"].message_count > 0, log.read_text()
+    assert "not recording" not in log.read_text()
 
 
 def _unknown_type_bag(path) -> None:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from bag_traffic import TOPICS, make_message, same_values
+from bag_traffic import EXCLUDE, TOPICS, make_message, record_traffic, same_values
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
@@ -16,33 +16,6 @@ from rosbags.typesys import Stores, get_typestore
 
 from ctcr_planner.bag.recorder import BagRecorder, TopicFilter
 from ctcr_planner.bag.schema import message_schema
-
-MESSAGES_PER_TOPIC = 3
-EXCLUDE = ["^/rosout$", "^/parameter_events$"]
-
-
-def record_traffic(ros, bag_dir: Path, per_topic: int = MESSAGES_PER_TOPIC, gap: float = 0.0,
-                   **recorder_options) -> dict[str, list]:
-    """Publish ``per_topic`` messages on every contract topic into a recorder; returns them."""
-    user = ros.node("user")
-    publishers = {t: user.create_publisher(cls, t, q) for t, (cls, q) in TOPICS.items()}
-    recorder = BagRecorder(ros.node("recorder"), bag_dir, exclude=EXCLUDE,
-                           discovery_period=0.05, **recorder_options)
-    assert ros.spin_until(lambda: len(recorder.counts()) == len(TOPICS)), recorder.counts()
-    for pub in publishers.values():
-        assert ros.wait_for_subscribers(pub), pub.topic_name
-    sent = {t: [] for t in TOPICS}
-    for i in range(per_topic):
-        for topic, pub in publishers.items():
-            msg = make_message(topic, i)
-            pub.publish(msg)
-            sent[topic].append(msg)
-            ros.spin_for(gap) if gap else ros.executor.spin_once(timeout_sec=0)
-    total = per_topic * len(TOPICS)
-    assert ros.spin_until(lambda: recorder.message_count >= total), recorder.counts()
-    recorder.close()
-    return sent
-
 
 @pytest.fixture
 def recorded(ros, tmp_path):

@@ -138,6 +138,10 @@ class BagRecorder:
         """Messages written so far per subscribed topic."""
         return {name: t.stats.message_count for name, t in self._topics.items()}
 
+    def skipped(self) -> list[str]:
+        """Topics left out (no single type, or a type without a class or definition)."""
+        return list(self._skipped)
+
     def discover(self) -> None:
         """Subscribe to every wanted topic of the graph that is not subscribed yet."""
         if self._closed:

@@ -3,13 +3,14 @@ an MCAP file.
 
 The schema is what rosbag2_cpp's LocalMessageDefinitionSource produces: the type's ``.msg`` file,
 then every dependency (depth-first, each once, sorted per file) after a separator line of 80
-``=`` and a ``MSG: pkg/Type`` header; where a ``.msg`` is missing, the same from the ``.idl``
-files, each (the type's own too) after the separator and an ``IDL: pkg/msg/Type`` header (MCAP's
-ros2 profile, rosbag2's docs/message_definition_encoding.md). The files come from the share
-directories of the ament index and, where they are not there, from the sources a node's type
-description service holds for the types it uses (REP 2011: rosidl compiles the ``.msg``/``.idl``
-text into every type support), so a type that is installed but not on ``AMENT_PREFIX_PATH``, or
-that ships no interface files, still gets its schema.
+``=`` and a ``MSG: pkg/Type`` header; where a ``.msg`` text is missing, the same from the
+``.idl`` texts, each (the type's own too) after the separator and an ``IDL: pkg/msg/Type`` header
+(MCAP's ros2 profile, rosbag2's docs/message_definition_encoding.md). The texts come from a
+:data:`SourceLookup`: the share directories of the ament index (rosbag2's only source) and, for
+the recorder, where a file is not there, the sources a node's type description service holds
+for the types it uses (REP 2011: rosidl compiles each ``.msg``/``.idl`` text into the type
+support), so a type that is installed but not on ``AMENT_PREFIX_PATH``, or whose share directory
+lacks its files, still gets its schema.
 """
 
 from __future__ import annotations
