@@ -4,8 +4,6 @@ rosbag2's MCAP storage writes it (schemas, channel metadata, metadata.yaml v9)."
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 import yaml
 from bag_traffic import EXCLUDE, TOPICS, make_message, record_traffic, same_values

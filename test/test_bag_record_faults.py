@@ -6,7 +6,6 @@ others recording; over a thousand messages none is lost; and the bag's times are
 
 from __future__ import annotations
 
-import os
 import sys
 import time
 from pathlib import Path
@@ -89,7 +88,8 @@ def read_back(bag: Path) -> tuple[dict[str, list], dict[str, str]]:
     return got, encodings
 
 
-@pytest.mark.parametrize("type_descriptions", [True, False], ids=["type_descriptions", "files_only"])
+@pytest.mark.parametrize("type_descriptions", [True, False],
+                         ids=["type_descriptions", "files_only"])
 def test_topics_without_msg_files_cost_no_message_of_the_good_topics(
         ros, tmp_path, broken_ament_path, type_descriptions):
     """With its type description service (the Jazzy default) the recorder has the .msg text of

@@ -1,10 +1,10 @@
 """Record ROS 2 topics as raw CDR into a rosbag2-compatible MCAP bag.
 
 A bag is a directory ``<bag>/`` holding ``<bag>_0.mcap`` and ``metadata.yaml``, written as Jazzy's
-rosbag2 MCAP storage writes them: profile ``ros2``, one ``ros2msg`` schema per type (``ros2idl`` where the
-type has no ``.msg``, see schema.py), one ``cdr`` channel per topic with ``offered_qos_profiles``
-and ``topic_type_hash``, receive time as log time, send time as publish time, and the ``rosbag2``
-metadata record.
+rosbag2 MCAP storage writes them: profile ``ros2``, one ``ros2msg`` schema per type (``ros2idl``
+where the type has no ``.msg``, see schema.py), one ``cdr`` channel per topic with
+``offered_qos_profiles`` and ``topic_type_hash``, receive time as log time, send time as publish
+time, and the ``rosbag2`` metadata record.
 
 One topic cannot stop the others: a topic whose type has no Python class or no definition is
 skipped with a warning naming it (each such topic, again if its types change), and a message

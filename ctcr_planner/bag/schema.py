@@ -101,8 +101,8 @@ class _Format:
     header: Callable[[str, bool], str]   # (type, is the schema's own type) -> text before the file
 
 
-MSG = _Format("msg", "ros2msg", _msg_dependencies,
-              lambda t, own: "" if own else "\n{}\nMSG: {}/{}\n".format(_SEPARATOR, *split_type_name(t)))
+MSG = _Format("msg", "ros2msg", _msg_dependencies, lambda t, own: "" if own else
+              "\n{}\nMSG: {}/{}\n".format(_SEPARATOR, *split_type_name(t)))
 IDL = _Format("idl", "ros2idl", _idl_dependencies, lambda t, own: f"{_SEPARATOR}\nIDL: {t}\n")
 
 
