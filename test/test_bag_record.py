@@ -4,45 +4,16 @@ rosbag2's MCAP storage writes it (schemas, channel metadata, metadata.yaml v9)."
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 import yaml
-from bag_traffic import TOPICS, make_message, same_values
+from bag_traffic import EXCLUDE, TOPICS, make_message, record_traffic, same_values
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 from ctcr_planner.bag.recorder import BagRecorder, TopicFilter
-from ctcr_planner.bag.schema import message_definition
-
-MESSAGES_PER_TOPIC = 3
-EXCLUDE = ["^/rosout$", "^/parameter_events$"]
-
-
-def record_traffic(ros, bag_dir: Path, per_topic: int = MESSAGES_PER_TOPIC, gap: float = 0.0,
-                   **recorder_options) -> dict[str, list]:
-    """Publish ``per_topic`` messages on every contract topic into a recorder; returns them."""
-    user = ros.node("user")
-    publishers = {t: user.create_publisher(cls, t, q) for t, (cls, q) in TOPICS.items()}
-    recorder = BagRecorder(ros.node("recorder"), bag_dir, exclude=EXCLUDE,
-                           discovery_period=0.05, **recorder_options)
-    assert ros.spin_until(lambda: len(recorder.counts()) == len(TOPICS)), recorder.counts()
-    for pub in publishers.values():
-        assert ros.wait_for_subscribers(pub), pub.topic_name
-    sent = {t: [] for t in TOPICS}
-    for i in range(per_topic):
-        for topic, pub in publishers.items():
-            msg = make_message(topic, i)
-            pub.publish(msg)
-            sent[topic].append(msg)
-            ros.spin_for(gap) if gap else ros.executor.spin_once(timeout_sec=0)
-    total = per_topic * len(TOPICS)
-    assert ros.spin_until(lambda: recorder.message_count >= total), recorder.counts()
-    recorder.close()
-    return sent
-
+from ctcr_planner.bag.schema import message_schema
 
 @pytest.fixture
 def recorded(ros, tmp_path):
@@ -108,8 +79,8 @@ def test_mcap_layout_is_rosbag2s(recorded):
     assert summary.chunk_indexes, "chunked"
     schemas = {s.name: s for s in summary.schemas.values()}
     for schema in schemas.values():
-        assert schema.encoding == "ros2msg"
-        assert schema.data.decode() == message_definition(schema.name)
+        assert (schema.encoding, schema.data.decode()) == \
+            ("ros2msg", message_schema(schema.name).text)
     assert "MSG: ctcr_planner/ControlPoint\n" in schemas["ctcr_planner/msg/PlanResult"].data.decode()
     for channel in summary.channels.values():
         assert channel.message_encoding == "cdr"
