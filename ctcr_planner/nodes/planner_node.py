@@ -47,7 +47,6 @@ from geometry_msgs.msg import PoseStamped, Vector3
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
@@ -65,6 +64,7 @@ from ctcr_planner.srv import ComputePlan
 
 from .common import (DEFAULT_ROBOT_FILE, ParamSpec, check_choice, declare_parameters,
                      resolve_robot_file, run_node, usage_text)
+from .deferred_service import DeferredService, PendingCall
 from .markers import plan_markers
 from .plan_messages import (position_array, problem_from_request, progress_message, result_message,
                             trajectory_message, z_axis)
@@ -135,7 +135,7 @@ class PlanJob:
     time_limit: float
     duration: float
     received: float                    # time.monotonic() at reception
-    future: Future | None = None       # completed with the PlanResult message (service calls)
+    call: PendingCall | None = None    # the service call that waits for the PlanResult
     preempted_by: str | None = None    # set (under the node's lock) to stop the running solve
     answered: bool = False
 
@@ -171,7 +171,8 @@ class PlannerNode(Node):
         self.create_subscription(PlanRequest, "plan_request", self._on_plan_request,
                                  QOS["plan_request"])
         self.create_subscription(JointState, "joint_states", self._on_joint_state, QOS["joint_states"])
-        self.create_service(ComputePlan, COMPUTE_PLAN_SERVICE, self._on_compute_plan)
+        DeferredService(self, ComputePlan, COMPUTE_PLAN_SERVICE, self._on_compute_plan,
+                        QOS["compute_plan"])
         self._worker = threading.Thread(target=self._work, name="planner_worker", daemon=True)
         self._worker.start()
         self.get_logger().info(f"planning for {self.robot.name!r} ({self.n_tubes} tubes) in frame "
@@ -250,16 +251,14 @@ class PlannerNode(Node):
     def _on_plan_request(self, msg: PlanRequest) -> None:
         self._handle("plan_request", lambda: msg)
 
-    async def _on_compute_plan(self, request, response):
-        """Service: the same path as plan_request; awaits the one PlanResult of the request."""
-        future = Future()
-        self._handle("compute_plan", lambda: request.request, future)
-        response.result = await future
-        return response
+    def _on_compute_plan(self, request, call: PendingCall) -> None:
+        """Service: the same path as plan_request; ``call`` is answered with the request's one
+        PlanResult (returns at once: the executor never waits for a solve)."""
+        self._handle("compute_plan", lambda: request.request, call)
 
     # ---- requests --------------------------------------------------------------------------------
 
-    def _handle(self, source: str, make_request, future: Future | None = None) -> None:
+    def _handle(self, source: str, make_request, call: PendingCall | None = None) -> None:
         """Build and check a request; answer INVALID_REQUEST at once, or queue it for the worker."""
         received = time.monotonic()
         request_id = f"plan-{next(self._ids)}"
@@ -274,9 +273,9 @@ class PlannerNode(Node):
         except InvalidProblem as exc:
             result = PlanResult(PlanStatus.INVALID_REQUEST, str(exc), request_id=request_id)
             self._answer(PlanJob(request_id, None, self._parameter("frame_id"), 0, 0.0, 0.0,
-                                 received, future), result)
+                                 received, call), result)
             return
-        job.future = future
+        job.call = call
         self._submit(job)
 
     def _job(self, request: PlanRequest, request_id: str, received: float) -> PlanJob:
@@ -408,10 +407,8 @@ class PlannerNode(Node):
         self.get_logger().info(f"request {job.request_id}: published result"
                                f"{' and trajectory' if result.status.has_plan else ''} "
                                f"{time.monotonic() - job.received:.3f} s after reception")
-        if job.future is not None:
-            job.future.set_result(message)
-            if self.executor is not None:
-                self.executor.wake()
+        if job.call is not None:
+            job.call.respond(ComputePlan.Response(result=message))
 
     def _may_publish(self) -> bool:
         """False once the node is closing or its context is shut down (nothing is published then)."""

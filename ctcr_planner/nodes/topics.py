@@ -1,10 +1,11 @@
 """Topic names and QoS of the ROS graph contract (doc/ARCHITECTURE.md), in one place.
 
-Commands and streams are reliable + volatile; the planner's outputs and the execution status are
+Commands and streams are reliable + volatile, the planner's requests (topics and service) KEEP_ALL
+(none is dropped); the planner's outputs and the execution status are
 reliable + transient_local, so a late subscriber (RViz, a recorder) gets the last plan.
 """
 
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 
 def _profile(depth: int, latched: bool = False) -> QoSProfile:
@@ -13,10 +14,19 @@ def _profile(depth: int, latched: bool = False) -> QoSProfile:
                       else DurabilityPolicy.VOLATILE)
 
 
+def _requests() -> QoSProfile:
+    """The planner's requests: reliable, volatile, KEEP_ALL. The middleware drops none of them (a
+    full reader makes the writer resend later), so every one reaches the planner and gets its
+    PlanResult; with depth 10, 188 of a burst of 200 were lost unanswered."""
+    return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
 QOS = {
-    "target_pose": _profile(10),
-    "target_path": _profile(10),
-    "plan_request": _profile(10),
+    "target_pose": _requests(),
+    "target_path": _requests(),
+    "plan_request": _requests(),
+    "compute_plan": _requests(),   # the service (its requests and responses)
     "plan_progress": _profile(50),
     "plan_result": _profile(10, latched=True),
     "planned_trajectory": _profile(1, latched=True),
