@@ -97,7 +97,8 @@ class User:
         self.executor.add_node(self.node)
         self.results: dict[str, list[tuple[float, PlanResult]]] = collections.defaultdict(list)
         self.node.create_subscription(PlanResult, "plan_result", self._on_result, ALL_RESULTS)
-        self.publisher = self.node.create_publisher(PlanRequest, "plan_request", QOS["plan_request"])
+        self.publisher = self.node.create_publisher(PlanRequest, "plan_request",
+                                                    QOS["plan_request"])
         self.clients = [self.node.create_client(ComputePlan, COMPUTE_PLAN_SERVICE,
                                                 qos_profile=DEEP_SERVICE) for _ in range(clients)]
         self.parameters = self.node.create_client(GetParameters, "/planner_node/get_parameters")
@@ -187,8 +188,8 @@ def probes_during_a_long_solve(user: User, seconds: float) -> None:
     received, answer = user.result("nan-during-solve")
     user.spin_until(call.done)
     status = status_name(call.result().result.status) if call.done() else "NO RESPONSE"
-    print(f"during a {seconds:g} s service solve: parameter query {1e3 * parameter_latency:.1f} ms, "
-          f"invalid request {1e3 * (received - sent):.1f} ms ({status_name(answer.status)}); "
+    print(f"during a {seconds:g} s service solve: parameter query "
+          f"{1e3 * parameter_latency:.1f} ms, invalid request {1e3 * (received - sent):.1f} ms ({status_name(answer.status)}); "
           f"the long solve: {status}")
 
 

@@ -493,12 +493,13 @@ def test_the_initial_condition_is_the_last_good_joint_state(ros):
 
 def test_the_time_limit_holds(ros):
     graph = Graph(ros, sim=False)
-    limit = 1e-6   # no solve ends within it, on any machine
-    graph.publish("plan_request", plan_request_6_1("limited", lambda2=200.0, time_limit=limit))
+    limit, intervals = 0.01, 20   # the parameter's minimum; this solve takes 25 times longer
+    graph.publish("plan_request", plan_request_6_1("limited", intervals, lambda2=200.0,
+                                                   time_limit=limit))
     result = graph.next_result()
     assert result.status == PlanResult.STATUS_TIME_LIMIT, result.message
     assert result.solve_time < limit + 0.5
-    assert len(result.points) == INTERVALS + 1     # the last iterate, but no trajectory
+    assert len(result.points) == intervals + 1     # the last iterate, but no trajectory
     ros.spin_for(0.2)
     assert not graph.received["planned_trajectory"]
 

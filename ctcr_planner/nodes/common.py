@@ -80,11 +80,24 @@ def string_list_parameter(node: Node, name: str) -> list[str]:
     return list(node.get_parameter_or(name, Parameter(name, value=[])).value)
 
 
+def _spec(specs: Sequence[ParamSpec], name: str) -> ParamSpec:
+    return next(s for s in specs if s.name == name)
+
+
 def check_choice(specs: Sequence[ParamSpec], name: str, value) -> str | None:
     """Reason why ``value`` is not an allowed choice of parameter ``name`` (None if it is)."""
-    spec = next(s for s in specs if s.name == name)
+    spec = _spec(specs, name)
     if spec.choices and value not in spec.choices:
         return f"{name} must be one of {list(spec.choices)}, got {value!r}"
+    return None
+
+
+def check_range(specs: Sequence[ParamSpec], name: str, value) -> str | None:
+    """Reason why ``value`` (NaN included) is outside the range of parameter ``name`` (None if
+    inside): for message fields that stand for a parameter, checked like the parameter."""
+    low, high = _spec(specs, name).value_range
+    if not low <= value <= high:
+        return f"{name} must be in [{low:g}, {high:g}], got {value!r}"
     return None
 
 

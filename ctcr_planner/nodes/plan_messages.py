@@ -185,14 +185,14 @@ def _control_points(result: PlanResult, n_tubes: int) -> list[ControlPoint]:
 
 def result_message(result: PlanResult, header: Header, n_tubes: int) -> PlanResultMsg:
     """The PlanResult message; points for every status that carries controls (plans and the
-    last iterate of TIME_LIMIT). ocp's CANCELLED (a stop at shutdown) is reported as PREEMPTED."""
-    status = PlanStatus.PREEMPTED if result.status == PlanStatus.CANCELLED else result.status
+    last iterate of TIME_LIMIT)."""
     return PlanResultMsg(
-        request_id=result.request_id, header=header, status=int(status), message=result.message,
+        request_id=result.request_id, header=header, status=int(result.status),
+        message=result.message,
         objective=result.objective, m1=result.M1, j1=result.J1, j2=result.J2, j3=result.J3,
         tip_position_error=result.tip_position_error, tip_tangent_error=result.tip_tangent_error,
         iterations=result.iterations, solve_time=result.solve_time, n_tubes=n_tubes,
-        points=_control_points(result, n_tubes) if status in
+        points=_control_points(result, n_tubes) if result.status in
         (PlanStatus.SUCCEEDED, PlanStatus.UNREACHABLE, PlanStatus.TIME_LIMIT) else [])
 
 

@@ -46,6 +46,7 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped, Vector3
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
@@ -62,7 +63,7 @@ from ctcr_planner.ocp import (InvalidProblem, OrientationMode, Planner, PlanProb
 from ctcr_planner.ocp.problem import check_controls, validate_problem
 from ctcr_planner.srv import ComputePlan
 
-from .common import (DEFAULT_ROBOT_FILE, ParamSpec, check_choice, declare_parameters,
+from .common import (DEFAULT_ROBOT_FILE, ParamSpec, check_choice, check_range, declare_parameters,
                      resolve_robot_file, run_node, usage_text)
 from .deferred_service import DeferredService, PendingCall
 from .markers import plan_markers
@@ -74,6 +75,8 @@ from .topics import COMPUTE_PLAN_SERVICE, QOS
 PAPER_REFERENCE_CONTROLS = [0.04, 0.06, 0.05, 0.5, 0.5 + np.pi, 0.5 + np.pi]
 WEIGHT_RANGE = (0.0, 1e6)
 MAX_INTERVALS = 200
+WORKER_STOP_TIMEOUT = 30.0       # s: shutdown waits this long for a solve to stop
+RESULT_DELIVERY_TIMEOUT = 2.0    # s: and this long for the subscribers to acknowledge the results
 VOLUME_MEASURES = {"ftl_deviation": VolumeMeasure.FTL_DEVIATION, "swept_area": VolumeMeasure.SWEPT_AREA}
 ORIENTATION_MODES = {"none": OrientationMode.NONE, "tangent": OrientationMode.TANGENT,
                      "full": OrientationMode.FULL}
@@ -110,6 +113,10 @@ PARAMETERS = (
     ParamSpec("position_tolerance", 0.01,
               "tip error [m] at t = 1 above which a converged plan is UNREACHABLE", (1e-9, 10.0)),
 )
+
+# PlanRequest fields that stand for the parameter of the same name (0: the parameter's value):
+# a request's non-zero value must be in the parameter's range (PARAMETERS: one source of ranges).
+PARAMETER_FIELDS = ("intervals", "time_limit", "length_unit", "position_tolerance")
 
 INTERFACES = (
     ("subscribes", "target_pose", "geometry_msgs/PoseStamped"),
@@ -286,6 +293,7 @@ class PlannerNode(Node):
                                  f"planner's frame {frame!r}")
         if request.path.poses and request.path.header.frame_id not in ("", frame):
             raise InvalidProblem(f"path frame {request.path.header.frame_id!r} is not {frame!r}")
+        _check_request_fields(request, frame)
         if len(request.initial_controls) == 0 and self._joint_controls is None:
             raise InvalidProblem("no initial condition: no joint_states received yet and the "
                                  "request gives no initial_controls")
@@ -295,13 +303,9 @@ class PlannerNode(Node):
             position_tolerance=self._parameter("position_tolerance"),
             length_unit=self._parameter("length_unit"))
         intervals = int(request.intervals) or self._parameter("intervals")
-        if intervals > MAX_INTERVALS:
-            raise InvalidProblem(f"intervals: at most {MAX_INTERVALS}, got {intervals}")
         problem = validate_problem(problem, self.robot, intervals)
         self._check_reach(problem.target_position)
         time_limit = request.time_limit or self._parameter("time_limit")
-        if not time_limit > 0:
-            raise InvalidProblem(f"time_limit must be > 0 s, got {time_limit}")
         return PlanJob(request_id, problem, frame, intervals, time_limit,
                        self._parameter("trajectory_duration"), received)
 
@@ -372,7 +376,7 @@ class PlannerNode(Node):
 
     def _solve(self, job: PlanJob) -> PlanResult:
         def on_iteration(progress):
-            if not self._may_publish():
+            if self._closing or not self.context.ok():
                 return PlanStatus.CANCELLED
             self._progress_pub.publish(progress_message(job.request_id, progress))
             return PlanStatus.PREEMPTED if job.preempted_by else None
@@ -386,15 +390,18 @@ class PlannerNode(Node):
                               request_id=job.request_id)
         if result.status == PlanStatus.PREEMPTED:
             result.message = f"preempted by {job.preempted_by}"
+        if result.status == PlanStatus.CANCELLED:
+            result.message = "cancelled: the planner is shutting down"
         return result
 
     # ---- outputs ---------------------------------------------------------------------------------
 
     def _answer(self, job: PlanJob, result: PlanResult) -> None:
         """Publish the one PlanResult of ``job`` (after its trajectory and markers, if a plan)."""
-        if job.answered or not self._may_publish():
-            return
-        job.answered = True
+        with self._lock:
+            if job.answered or not self.context.ok():
+                return
+            job.answered = True
         header = Header(stamp=self.get_clock().now().to_msg(), frame_id=job.frame_id)
         message = result_message(result, header, self.n_tubes)
         self.get_logger().info(f"request {job.request_id}: {_summary(message)}")
@@ -410,20 +417,44 @@ class PlannerNode(Node):
         if job.call is not None:
             job.call.respond(ComputePlan.Response(result=message))
 
-    def _may_publish(self) -> bool:
-        """False once the node is closing or its context is shut down (nothing is published then)."""
-        return not self._closing and self.context.ok()
+    def _cancel(self, job: PlanJob, reason: str) -> None:
+        self._answer(job, PlanResult(PlanStatus.CANCELLED, reason, request_id=job.request_id))
 
     def destroy_node(self):
-        """Stop the worker (a running solve is cancelled at its next iteration), then destroy."""
+        """Answer every request before the node goes: the queued one CANCELLED at once, the running
+        one CANCELLED by the worker when its solve stops at its next iteration (or here, if the
+        solver does not stop within WORKER_STOP_TIMEOUT); then wait until the results are
+        acknowledged (at most RESULT_DELIVERY_TIMEOUT) and destroy. Call it after the executor has
+        stopped (run_node does), while the context is valid."""
         with self._lock:
             self._closing = True
+            queued, self._pending = self._pending, None
             running = self._running
             self._lock.notify()
+        if queued is not None:
+            self._cancel(queued, "cancelled before its solve started: the planner is shutting down")
         if running is not None:
             self.get_logger().info(f"shutting down: cancelling the solve of {running.request_id}")
-        self._worker.join(timeout=30.0)
+        self._worker.join(timeout=WORKER_STOP_TIMEOUT)
+        if running is not None:
+            self._cancel(running, "cancelled: the planner shut down before its solve stopped")
+        self._result_pub.wait_for_all_acked(Duration(seconds=RESULT_DELIVERY_TIMEOUT))
         super().destroy_node()
+
+
+def _check_request_fields(request: PlanRequest, frame: str) -> None:
+    """The checks of a PlanRequest that need no node state beyond ``frame``: every path pose in
+    ``frame`` (or without one), the PARAMETER_FIELDS in their parameters' ranges; raises
+    InvalidProblem naming the field."""
+    for index, stamped in enumerate(request.path.poses):
+        if stamped.header.frame_id not in ("", frame):
+            raise InvalidProblem(f"path pose {index}: frame {stamped.header.frame_id!r} is not "
+                                 f"{frame!r}")
+    for name in PARAMETER_FIELDS:
+        value = getattr(request, name)
+        reason = value and check_range(PARAMETERS, name, value)
+        if reason:
+            raise InvalidProblem(f"{reason} (0: the planner's parameter)")
 
 
 def _summary(message: PlanResultMsg) -> str:
