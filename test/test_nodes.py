@@ -430,6 +430,12 @@ def bad_plan_inputs():
     bad_mode = plan_request_6_1("mode", orientation_mode=7)
     bad_initial = plan_request_6_1("initial")
     bad_initial.initial_controls = [0.04, 0.06]
+    pose_frame = plan_request_6_1("pose frame")
+    pose_frame.path = straight_path([0.0, 0.0, 0.1], TARGET_6_1, poses=3)
+    pose_frame.path.poses[1].header.frame_id = "world"
+    out_of_range = [plan_request_6_1(name, **{name: value}) for name, value in (
+        ("intervals", 500), ("time_limit", float("inf")), ("length_unit", 1e-300),
+        ("position_tolerance", -0.01), ("time_limit", float("nan")))]
     return [
         ("target_pose", pose([float("nan"), 0.0, 0.1]), "nan"),
         ("target_pose", pose([float("inf"), 0.0, 0.1]), "inf"),
@@ -441,6 +447,8 @@ def bad_plan_inputs():
         ("plan_request", inf_request, "inf"),
         ("plan_request", bad_mode, "orientation_mode"),
         ("plan_request", bad_initial, "initial_controls"),
+        ("plan_request", pose_frame, "path pose 1: frame 'world'"),
+        *[("plan_request", msg, f"{msg.request_id} must be in [") for msg in out_of_range],
     ]
 
 
