@@ -15,10 +15,14 @@ orientations are not read (the last pose's still gives the tangent/full target).
 says it explicitly (``path_has_tangents``); its zero fields (intervals, length_unit,
 position_tolerance, time_limit) take the parameters.
 
-Every request gets exactly one ``plan_result``. Checks that need no solver (frame, finite and
-well-formed fields, joint state, reach) answer INVALID_REQUEST at once and leave a running solve
-alone. Valid requests are solved one at a time in a worker thread (the executor never blocks);
-a new valid request preempts the running or queued one, which is answered PREEMPTED. At start-up
+Every request gets exactly one ``plan_result`` (a service call also its response). Checks that
+need no solver (frames, finite and well-formed fields, fields in their parameters' ranges, joint
+state, reach) answer INVALID_REQUEST at once and leave a running solve alone. Valid requests are
+solved one at a time in a worker thread; a new valid request, by topic or service, preempts the
+running or queued one, which is answered PREEMPTED. No callback waits for a solve: the service's
+response is sent by the worker (:class:`~.deferred_service.DeferredService`), so parameters,
+joint_states and invalid requests are served during a solve, with any executor. At shutdown
+(destroy_node) the running and the queued request are answered CANCELLED. At start-up
 the worker first builds the solver of the default configuration (parameters intervals and
 volume_measure; logged when ready), so the first plan is fast; earlier requests wait for it.
 Progress is published on ``plan_progress`` from the solver's iteration callback. Plans (SUCCEEDED and
