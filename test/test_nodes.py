@@ -437,6 +437,12 @@ def bad_plan_inputs():
     bad_mode = plan_request_6_1("mode", orientation_mode=7)
     bad_initial = plan_request_6_1("initial")
     bad_initial.initial_controls = [0.04, 0.06]
+    pose_frame = plan_request_6_1("pose frame")
+    pose_frame.path = straight_path([0.0, 0.0, 0.1], TARGET_6_1, poses=3)
+    pose_frame.path.poses[1].header.frame_id = "world"
+    out_of_range = [plan_request_6_1(name, **{name: value}) for name, value in (
+        ("intervals", 500), ("time_limit", float("inf")), ("length_unit", 1e-300),
+        ("position_tolerance", -0.01), ("time_limit", float("nan")))]
     return [
         ("target_pose", pose([float("nan"), 0.0, 0.1]), "nan"),
         ("target_pose", pose([float("inf"), 0.0, 0.1]), "inf"),
@@ -447,6 +453,8 @@ def bad_plan_inputs():
         ("plan_request", inf_request, "inf"),
         ("plan_request", bad_mode, "orientation_mode"),
         ("plan_request", bad_initial, "initial_controls"),
+        ("plan_request", pose_frame, "path pose 1: frame 'world'"),
+        *[("plan_request", msg, f"{msg.request_id} must be in [") for msg in out_of_range],
     ]
 
 
@@ -499,12 +507,13 @@ def test_the_initial_condition_is_the_last_good_joint_state(ros):
 
 def test_the_time_limit_holds(ros):
     graph = Graph(ros, sim=False)
-    limit = 1e-6   # no solve ends within it, on any machine
-    graph.publish("plan_request", plan_request_6_1("limited", lambda2=200.0, time_limit=limit))
+    limit, intervals = 0.01, 20   # the parameter's minimum; this solve takes 25 times longer
+    graph.publish("plan_request", plan_request_6_1("limited", intervals, lambda2=200.0,
+                                                   time_limit=limit))
     result = graph.next_result()
     assert result.status == PlanResult.STATUS_TIME_LIMIT, result.message
     assert result.solve_time < limit + 0.5
-    assert len(result.points) == INTERVALS + 1     # the last iterate, but no trajectory
+    assert len(result.points) == intervals + 1     # the last iterate, but no trajectory
     ros.spin_for(0.2)
     assert not graph.received["planned_trajectory"]
 

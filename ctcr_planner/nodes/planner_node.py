@@ -15,16 +15,21 @@ orientations are not read (the last pose's still gives the tangent/full target).
 says it explicitly (``path_has_tangents``); its zero fields (intervals, length_unit,
 position_tolerance, time_limit) take the parameters.
 
-Every request gets exactly one ``plan_result``. Checks that need no solver (frame, finite and
-well-formed fields, joint state) answer INVALID_REQUEST at once and leave a running solve
-alone. Valid requests are solved one at a time in a worker thread (the executor never blocks);
-a new valid request preempts the running or queued one, which is answered PREEMPTED. At start-up
+Every request gets exactly one ``plan_result`` (a service call also its response). Checks that
+need no solver (frames, finite and well-formed fields, fields in their parameters' ranges, joint
+state) answer INVALID_REQUEST at once and leave a running solve alone. Valid requests are
+solved one at a time in a worker thread; a new valid request, by topic or service, preempts the
+running or queued one, which is answered PREEMPTED. No callback waits for a solve: the service's
+response is sent by the worker (:class:`~.deferred_service.DeferredService`), so parameters,
+joint_states and invalid requests are served during a solve, with any executor. At shutdown
+(destroy_node) the running and the queued request are answered CANCELLED. At start-up
 the worker first builds the solver of the default configuration (parameters intervals and
 volume_measure; logged when ready), so the first plan is fast; earlier requests wait for it.
-Progress is published on ``plan_progress`` from the solver's iteration callback. By default (terminal_mode constraint) a target is reached
-within position_tolerance (1 mm) and orientation_tolerance (1 deg), or answered UNREACHABLE
-with a plan to the nearest reachable tip; y_FTL is derived per request unless the
-reference_controls parameter sets one (ctcr_planner.ocp.planner, Reach). Plans (SUCCEEDED and
+Progress is published on ``plan_progress`` from the solver's iteration callback. By default
+(terminal_mode constraint) a target is reached within position_tolerance (1 mm) and
+orientation_tolerance (1 deg), or answered UNREACHABLE with a plan to the nearest reachable tip;
+y_FTL is derived per request unless the reference_controls parameter sets one
+(ctcr_planner.ocp.planner, Reach). Plans (SUCCEEDED and
 UNREACHABLE, the best reachable plan) are published as ``planned_trajectory`` and
 ``planned_backbone`` markers before their result, all in the frame the request was validated in.
 The trajectory's point k < m carries the velocity of the interval [t_k, t_{k+1}] (the plan's y(t)
@@ -49,8 +54,8 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped, Vector3
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
@@ -66,8 +71,9 @@ from ctcr_planner.ocp import (InvalidProblem, OrientationMode, Planner, PlanProb
 from ctcr_planner.ocp.problem import check_controls, validate_problem
 from ctcr_planner.srv import ComputePlan
 
-from .common import (DEFAULT_ROBOT_FILE, ParamSpec, array_parameter, check_choice,
+from .common import (DEFAULT_ROBOT_FILE, ParamSpec, array_parameter, check_choice, check_range,
                      declare_parameters, resolve_robot_file, run_node, usage_text)
+from .deferred_service import DeferredService, PendingCall
 from .markers import plan_markers
 from .plan_messages import (position_array, problem_from_request, progress_message, result_message,
                             trajectory_message, z_axis)
@@ -75,6 +81,8 @@ from .topics import COMPUTE_PLAN_SERVICE, QOS
 
 WEIGHT_RANGE = (0.0, 1e6)
 MAX_INTERVALS = 200
+WORKER_STOP_TIMEOUT = 30.0       # s: shutdown waits this long for a solve to stop
+RESULT_DELIVERY_TIMEOUT = 2.0    # s: and this long for the subscribers to acknowledge the results
 VOLUME_MEASURES = {"ftl_deviation": VolumeMeasure.FTL_DEVIATION, "swept_area": VolumeMeasure.SWEPT_AREA}
 ORIENTATION_MODES = {"none": OrientationMode.NONE, "tangent": OrientationMode.TANGENT,
                      "full": OrientationMode.FULL}
@@ -121,6 +129,11 @@ PARAMETERS = (
               (1e-6, 3.14)),
 )
 
+# PlanRequest fields that stand for the parameter of the same name (0: the parameter's value):
+# a request's non-zero value must be in the parameter's range (PARAMETERS: one source of ranges).
+PARAMETER_FIELDS = ("intervals", "time_limit", "length_unit", "position_tolerance",
+                    "orientation_tolerance")
+
 INTERFACES = (
     ("subscribes", "target_pose", "geometry_msgs/PoseStamped"),
     ("subscribes", "target_path", "nav_msgs/Path"),
@@ -145,7 +158,7 @@ class PlanJob:
     time_limit: float
     duration: float
     received: float                    # time.monotonic() at reception
-    future: Future | None = None       # completed with the PlanResult message (service calls)
+    call: PendingCall | None = None    # the service call that waits for the PlanResult
     preempted_by: str | None = None    # set (under the node's lock) to stop the running solve
     answered: bool = False
 
@@ -181,7 +194,8 @@ class PlannerNode(Node):
         self.create_subscription(PlanRequest, "plan_request", self._on_plan_request,
                                  QOS["plan_request"])
         self.create_subscription(JointState, "joint_states", self._on_joint_state, QOS["joint_states"])
-        self.create_service(ComputePlan, COMPUTE_PLAN_SERVICE, self._on_compute_plan)
+        DeferredService(self, ComputePlan, COMPUTE_PLAN_SERVICE, self._on_compute_plan,
+                        QOS["compute_plan"])
         self._worker = threading.Thread(target=self._work, name="planner_worker", daemon=True)
         self._worker.start()
         self.get_logger().info(f"planning for {self.robot.name!r} ({self.n_tubes} tubes) in frame "
@@ -261,16 +275,14 @@ class PlannerNode(Node):
     def _on_plan_request(self, msg: PlanRequest) -> None:
         self._handle("plan_request", lambda: msg)
 
-    async def _on_compute_plan(self, request, response):
-        """Service: the same path as plan_request; awaits the one PlanResult of the request."""
-        future = Future()
-        self._handle("compute_plan", lambda: request.request, future)
-        response.result = await future
-        return response
+    def _on_compute_plan(self, request, call: PendingCall) -> None:
+        """Service: the same path as plan_request; ``call`` is answered with the request's one
+        PlanResult (returns at once: the executor never waits for a solve)."""
+        self._handle("compute_plan", lambda: request.request, call)
 
     # ---- requests --------------------------------------------------------------------------------
 
-    def _handle(self, source: str, make_request, future: Future | None = None) -> None:
+    def _handle(self, source: str, make_request, call: PendingCall | None = None) -> None:
         """Build and check a request; answer INVALID_REQUEST at once, or queue it for the worker."""
         received = time.monotonic()
         request_id = f"plan-{next(self._ids)}"
@@ -285,9 +297,9 @@ class PlannerNode(Node):
         except InvalidProblem as exc:
             result = PlanResult(PlanStatus.INVALID_REQUEST, str(exc), request_id=request_id)
             self._answer(PlanJob(request_id, None, self._parameter("frame_id"), 0, 0.0, 0.0,
-                                 received, future), result)
+                                 received, call), result)
             return
-        job.future = future
+        job.call = call
         self._submit(job)
 
     def _job(self, request: PlanRequest, request_id: str, received: float) -> PlanJob:
@@ -298,6 +310,7 @@ class PlannerNode(Node):
                                  f"planner's frame {frame!r}")
         if request.path.poses and request.path.header.frame_id not in ("", frame):
             raise InvalidProblem(f"path frame {request.path.header.frame_id!r} is not {frame!r}")
+        _check_request_fields(request, frame)
         if len(request.initial_controls) == 0 and self._joint_controls is None:
             raise InvalidProblem("no initial condition: no joint_states received yet and the "
                                  "request gives no initial_controls")
@@ -309,12 +322,8 @@ class PlannerNode(Node):
             terminal_mode=TERMINAL_MODES[self._parameter("terminal_mode")],
             orientation_tolerance=self._parameter("orientation_tolerance"))
         intervals = int(request.intervals) or self._parameter("intervals")
-        if intervals > MAX_INTERVALS:
-            raise InvalidProblem(f"intervals: at most {MAX_INTERVALS}, got {intervals}")
         problem = validate_problem(problem, self.robot, intervals)
         time_limit = request.time_limit or self._parameter("time_limit")
-        if not time_limit > 0:
-            raise InvalidProblem(f"time_limit must be > 0 s, got {time_limit}")
         return PlanJob(request_id, problem, frame, intervals, time_limit,
                        self._parameter("trajectory_duration"), received)
 
@@ -378,7 +387,7 @@ class PlannerNode(Node):
 
     def _solve(self, job: PlanJob) -> PlanResult:
         def on_iteration(progress):
-            if not self._may_publish():
+            if self._closing or not self.context.ok():
                 return PlanStatus.CANCELLED
             self._progress_pub.publish(progress_message(job.request_id, progress))
             return PlanStatus.PREEMPTED if job.preempted_by else None
@@ -392,15 +401,18 @@ class PlannerNode(Node):
                               request_id=job.request_id)
         if result.status == PlanStatus.PREEMPTED:
             result.message = f"preempted by {job.preempted_by}"
+        if result.status == PlanStatus.CANCELLED:
+            result.message = "cancelled: the planner is shutting down"
         return result
 
     # ---- outputs ---------------------------------------------------------------------------------
 
     def _answer(self, job: PlanJob, result: PlanResult) -> None:
         """Publish the one PlanResult of ``job`` (after its trajectory and markers, if a plan)."""
-        if job.answered or not self._may_publish():
-            return
-        job.answered = True
+        with self._lock:
+            if job.answered or not self.context.ok():
+                return
+            job.answered = True
         header = Header(stamp=self.get_clock().now().to_msg(), frame_id=job.frame_id)
         message = result_message(result, header, self.n_tubes)
         self.get_logger().info(f"request {job.request_id}: {_summary(message)}")
@@ -413,25 +425,47 @@ class PlannerNode(Node):
         self.get_logger().info(f"request {job.request_id}: published result"
                                f"{' and trajectory' if result.status.has_plan else ''} "
                                f"{time.monotonic() - job.received:.3f} s after reception")
-        if job.future is not None:
-            job.future.set_result(message)
-            if self.executor is not None:
-                self.executor.wake()
+        if job.call is not None:
+            job.call.respond(ComputePlan.Response(result=message))
 
-    def _may_publish(self) -> bool:
-        """False once the node is closing or its context is shut down (nothing is published then)."""
-        return not self._closing and self.context.ok()
+    def _cancel(self, job: PlanJob, reason: str) -> None:
+        self._answer(job, PlanResult(PlanStatus.CANCELLED, reason, request_id=job.request_id))
 
     def destroy_node(self):
-        """Stop the worker (a running solve is cancelled at its next iteration), then destroy."""
+        """Answer every request before the node goes: the queued one CANCELLED at once, the running
+        one CANCELLED by the worker when its solve stops at its next iteration (or here, if the
+        solver does not stop within WORKER_STOP_TIMEOUT); then wait until the results are
+        acknowledged (at most RESULT_DELIVERY_TIMEOUT) and destroy. Call it after the executor has
+        stopped (run_node does), while the context is valid."""
         with self._lock:
             self._closing = True
+            queued, self._pending = self._pending, None
             running = self._running
             self._lock.notify()
+        if queued is not None:
+            self._cancel(queued, "cancelled before its solve started: the planner is shutting down")
         if running is not None:
             self.get_logger().info(f"shutting down: cancelling the solve of {running.request_id}")
-        self._worker.join(timeout=30.0)
+        self._worker.join(timeout=WORKER_STOP_TIMEOUT)
+        if running is not None:
+            self._cancel(running, "cancelled: the planner shut down before its solve stopped")
+        self._result_pub.wait_for_all_acked(Duration(seconds=RESULT_DELIVERY_TIMEOUT))
         super().destroy_node()
+
+
+def _check_request_fields(request: PlanRequest, frame: str) -> None:
+    """The checks of a PlanRequest that need no node state beyond ``frame``: every path pose in
+    ``frame`` (or without one), the PARAMETER_FIELDS in their parameters' ranges; raises
+    InvalidProblem naming the field."""
+    for index, stamped in enumerate(request.path.poses):
+        if stamped.header.frame_id not in ("", frame):
+            raise InvalidProblem(f"path pose {index}: frame {stamped.header.frame_id!r} is not "
+                                 f"{frame!r}")
+    for name in PARAMETER_FIELDS:
+        value = getattr(request, name)
+        reason = value and check_range(PARAMETERS, name, value)
+        if reason:
+            raise InvalidProblem(f"{reason} (0: the planner's parameter)")
 
 
 def _summary(message: PlanResultMsg) -> str:
