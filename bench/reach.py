@@ -8,7 +8,8 @@ configurations over the whole joint space (``sample_configurations``: rotations 
 a quarter of the length vectors with one exposed length at 95-100 % of its maximum), so every
 target is reachable. Starts: the section 6.1 start y(0) and ``--starts - 1`` random ones of the
 same sampler. Weights and units are planner_node's shipped defaults (lambda0 = 400, lambda2 = 50,
-lambda3 = 5 in units of 0.1 m, FTL deviation with the derived y_FTL, tolerance 1 mm and 1 deg,
+lambda3 = 5 in units of 0.1 m, FTL deviation with the derived y_FTL and distance smoothing 1e-2,
+tolerance 1 mm and 1 deg,
 reach mode, time limit 3 s). Reports per target kind: the share SUCCEEDED within 1 mm (and 1 deg),
 the tip-error distribution, solve time p50/p95/max, IPOPT iterations, how often a fallback was
 needed (a failed start, or the straight-line plan), and every status.
@@ -28,6 +29,7 @@ from machine import machine_line  # noqa: E402
 
 from ctcr_planner.model import load_robot  # noqa: E402
 from ctcr_planner.model.robot import sample_configurations  # noqa: E402
+from ctcr_planner.ocp.problem import NAVIGATION_DISTANCE_SMOOTHING  # noqa: E402
 from ctcr_planner.ocp import (OrientationMode, Planner, PlanProblem, PlanStatus,  # noqa: E402
                               TerminalMode, Weights)
 
@@ -44,7 +46,8 @@ def reach_problem(start, backbone, kind: str) -> PlanProblem:
                        orientation_mode=mode, target_tangent=unit(backbone.tip_tangent),
                        target_quaternion=unit(backbone.tip_quaternion), length_unit=0.1,
                        position_tolerance=1e-3, orientation_tolerance=np.radians(1.0),
-                       terminal_mode=TerminalMode.CONSTRAINT)
+                       terminal_mode=TerminalMode.CONSTRAINT,
+                       distance_smoothing=NAVIGATION_DISTANCE_SMOOTHING)
 
 
 def run_kind(planner, starts, targets, kind, time_limit):

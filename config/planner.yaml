@@ -19,6 +19,7 @@
     # follow-the-leader configuration that reaches the target. Paper 6.1's:
     # reference_controls: [0.04, 0.06, 0.05, 0.5, 3.641592653589793, 3.641592653589793]
     length_unit: 0.1
+    distance_smoothing: 0.01              # eps of J2's distance (13), in length_unit (paper: 1e-4)
     terminal_mode: constraint             # constraint (reach within the tolerances) | penalty (M1)
     position_tolerance: 0.001             # [m]
     orientation_tolerance: 0.017453292519943295   # [rad], 1 degree

@@ -79,3 +79,7 @@ uint8 terminal_mode
 # Angle [rad] between the tip's and the target's tangent (orientation_mode tangent) or orientation
 # (full) allowed at t = 1 by the reach constraint; 0: the planner's default.
 float64 orientation_tolerance
+# eps of the smoothed distance sqrt(d^2 + eps^2) - eps of J2 (13), in length_unit (1e-4 reproduces
+# the paper's section 6.1; larger values make solves from arbitrary starts robust); 0: the
+# planner's default.
+float64 distance_smoothing

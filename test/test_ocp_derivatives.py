@@ -24,7 +24,7 @@ def random_point(ocp: TranscribedOcp, rng):
         {"weights": [400, 7, 50, 5], "path_orientation_weight": 0.3, "quaternion_weight": 0.2,
          "tangent_weight": 0.4, "unit": 0.1, "target_position": [-0.04, 0.0, 0.1],
          "target_quaternion": [0.1, 0.2, 0.3, 0.927], "target_tangent": [0.0, 0.6, 0.8],
-         "cone_axis": [0.0, 0.0, 1.0], "reference_controls": Y_FTL},
+         "cone_axis": [0.0, 0.0, 1.0], "reference_controls": Y_FTL, "distance_smoothing": 1e-4},
         rng.uniform(-0.05, 0.1, (m + 1, 3)), tangents / np.linalg.norm(tangents, axis=1, keepdims=True))
     return w, p
 

@@ -12,7 +12,7 @@ from ctcr_planner.ocp import Planner, PlanStatus
 from ctcr_planner.ocp import objectives as obj
 from ctcr_planner.ocp.examples import EXAMPLES_DIR, load_example
 from ctcr_planner.ocp.grid import resample_in_time, trapezoid_weights
-from ctcr_planner.ocp.nlp import DISTANCE_SMOOTHING
+from ctcr_planner.ocp.problem import PAPER_DISTANCE_SMOOTHING
 from ctcr_planner.ocp.result import PlanResult, SolverState
 
 M = 5   # intervals: enough for the properties below, small for the test runtime
@@ -91,7 +91,7 @@ def independent_J2(result, reference, unit):
     t and s (the NLP's smoothing of the distance included)."""
     curve = FollowTheLeaderCurve(planner_robot(), reference)
     inner = [float(obj.ftl_deviation_inner(ca.DM(b.s).T, ca.DM(b.r.T), ca.DM(curve.position(b.s).T),
-                                           unit, DISTANCE_SMOOTHING)) for b in result.backbones]
+                                           unit, PAPER_DISTANCE_SMOOTHING)) for b in result.backbones]
     return float(trapezoid_weights(M) @ inner)
 
 

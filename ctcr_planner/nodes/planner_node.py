@@ -68,7 +68,7 @@ from ctcr_planner.msg import PlanProgress, PlanRequest
 from ctcr_planner.msg import PlanResult as PlanResultMsg
 from ctcr_planner.ocp import (InvalidProblem, OrientationMode, Planner, PlanProblem, PlanResult,
                               PlanStatus, TerminalMode, VolumeMeasure)
-from ctcr_planner.ocp.problem import check_controls, validate_problem
+from ctcr_planner.ocp.problem import NAVIGATION_DISTANCE_SMOOTHING, check_controls, validate_problem
 from ctcr_planner.srv import ComputePlan
 
 from .common import (DEFAULT_ROBOT_FILE, ParamSpec, array_parameter, check_choice, check_range,
@@ -118,6 +118,9 @@ PARAMETERS = (
     ParamSpec("length_unit", 0.1,
               "length [m] in which the objective and the weights are evaluated (paper: 0.1 m)",
               (1e-6, 1e3)),
+    ParamSpec("distance_smoothing", NAVIGATION_DISTANCE_SMOOTHING,
+              "eps of the smoothed FTL distance of J2 (13), in length_unit (1e-4: the paper's "
+              "section 6.1; 1e-2: robust solves from any start, bench/reach.py)", (1e-8, 1.0)),
     ParamSpec("terminal_mode", "constraint",
               "how the target enters: constraint (reach it within the tolerances) or penalty "
               "(the paper's M1, eqs. (10)/(11))", choices=tuple(TERMINAL_MODES)),
@@ -132,7 +135,7 @@ PARAMETERS = (
 # PlanRequest fields that stand for the parameter of the same name (0: the parameter's value):
 # a request's non-zero value must be in the parameter's range (PARAMETERS: one source of ranges).
 PARAMETER_FIELDS = ("intervals", "time_limit", "length_unit", "position_tolerance",
-                    "orientation_tolerance")
+                    "orientation_tolerance", "distance_smoothing")
 
 INTERFACES = (
     ("subscribes", "target_pose", "geometry_msgs/PoseStamped"),
@@ -320,7 +323,8 @@ class PlannerNode(Node):
             position_tolerance=self._parameter("position_tolerance"),
             length_unit=self._parameter("length_unit"),
             terminal_mode=TERMINAL_MODES[self._parameter("terminal_mode")],
-            orientation_tolerance=self._parameter("orientation_tolerance"))
+            orientation_tolerance=self._parameter("orientation_tolerance"),
+            distance_smoothing=self._parameter("distance_smoothing"))
         intervals = int(request.intervals) or self._parameter("intervals")
         problem = validate_problem(problem, self.robot, intervals)
         time_limit = request.time_limit or self._parameter("time_limit")

@@ -51,11 +51,9 @@ from . import objectives as obj
 from .grid import trapezoid_weights
 from .problem import VolumeMeasure
 
-# Smoothing of the norms in (13) and (15) (note 12), in the objective's length unit (resp. its
-# square), chosen by measurement on 6.1: the bias is at most eps * l_1 per node; eps = 1e-4 moves
-# J2 by 0.2 % against eps = 1e-5 (1e-3: by 2 %), while smaller eps make the Hessian stiff near the
-# base, where the distance and the area density vanish, and cost IPOPT iterations.
-DISTANCE_SMOOTHING = 1e-4
+# Smoothing of the norm in (15) (note 12), in the objective's length unit squared: the area density
+# vanishes at the base. The distance of (13) is smoothed by the request's ``distance_smoothing``
+# (an NLP parameter; PlanProblem's docstring says how it was chosen).
 AREA_SMOOTHING = 1e-6
 
 
@@ -75,6 +73,7 @@ class ParameterLayout:
         "target_quaternion": 4,
         "target_tangent": 3,
         "cone_axis": 3,
+        "distance_smoothing": 1,       # eps of the smoothed distance in (13), in the length unit
     }
     NODE = {"path_position": 3, "path_tangent": 3}   # r_path(t_k), n_path(t_k) (zero: no term)
 
@@ -261,7 +260,7 @@ class TranscribedOcp:
             reference_curve = FollowTheLeaderCurve(model.robot, G["reference_controls"])
             reference = reference_curve.position(backbone["s"])
             J2 = node_weight[0] * obj.ftl_deviation_inner(backbone["s"], backbone["r"], reference,
-                                                          unit, DISTANCE_SMOOTHING)
+                                                          unit, G["distance_smoothing"])
         else:
             J2 = ca.SX(0)
         lam = G["weights"]

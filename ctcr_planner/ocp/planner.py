@@ -340,6 +340,7 @@ class Planner:
             "quaternion_weight": w.orientation if mode == OrientationMode.FULL else 0.0,
             "tangent_weight": w.orientation if mode == OrientationMode.TANGENT else 0.0,
             "unit": problem.length_unit,
+            "distance_smoothing": problem.distance_smoothing,
             "target_position": problem.target_position,
         }
         if mode == OrientationMode.FULL:

@@ -21,6 +21,8 @@ from ctcr_planner.model.ftl import check_follow_the_leader
 from .grid import resample_directions
 
 UNIT_VECTOR_TOLERANCE = 1e-6
+PAPER_DISTANCE_SMOOTHING = 1e-4       # PlanProblem.distance_smoothing: section 6.1 as published
+NAVIGATION_DISTANCE_SMOOTHING = 1e-2  # planner_node's default: robust from any start
 
 
 class InvalidProblem(ValueError):
@@ -84,6 +86,13 @@ class PlanProblem:
     terminal_mode: PENALTY (the paper's M1) or CONSTRAINT (reach the target within the tolerances).
     orientation_tolerance: [rad] the tip-tangent (TANGENT) or rotation (FULL) angle allowed at t = 1
         in CONSTRAINT mode, and the angle above which a plan is UNREACHABLE there.
+    distance_smoothing: eps of the FTL distance of (13), smoothed as sqrt(d^2 + eps^2) - eps (note
+        12), in length_unit; the bias is at most eps * l_1 per node. PAPER_DISTANCE_SMOOTHING =
+        1e-4 (the default) reproduces section 6.1: it moves J2 by 0.2 % against 1e-5 (1e-3: by
+        2 %). Smaller eps make the Hessian stiff near the base, where the distance vanishes for
+        every configuration; from starts far from the reference that stiffness makes IPOPT
+        oscillate: 10 % of random reach requests need a fallback with 1e-4, 1 % with 1e-2
+        (bench/reach.py), so planner_node uses NAVIGATION_DISTANCE_SMOOTHING = 1e-2.
     """
 
     initial_controls: np.ndarray
@@ -102,6 +111,7 @@ class PlanProblem:
     position_tolerance: float = 1e-3
     terminal_mode: TerminalMode = TerminalMode.PENALTY
     orientation_tolerance: float = float(np.radians(1.0))
+    distance_smoothing: float = PAPER_DISTANCE_SMOOTHING
     request_id: str = ""
 
 
@@ -198,7 +208,9 @@ def validate_problem(problem: PlanProblem, robot, intervals: int) -> PlanProblem
         position_tolerance=_scalar("position_tolerance", problem.position_tolerance, positive=True),
         cone_half_angle=_scalar("cone_half_angle", problem.cone_half_angle),
         terminal_mode=_enum("terminal_mode", TerminalMode, problem.terminal_mode),
-        orientation_tolerance=orientation_tolerance, request_id=str(problem.request_id))
+        orientation_tolerance=orientation_tolerance,
+        distance_smoothing=_scalar("distance_smoothing", problem.distance_smoothing, positive=True),
+        request_id=str(problem.request_id))
     if mode == OrientationMode.TANGENT:
         checked["target_tangent"] = _required_unit("target_tangent", problem.target_tangent, 3)
     if mode == OrientationMode.FULL:
