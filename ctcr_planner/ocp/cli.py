@@ -1,7 +1,11 @@
-"""The ``plan`` and ``paper-tables`` verbs of ``python -m ctcr_planner``.
+"""The ``plan``, ``ik`` and ``paper-tables`` verbs of ``python -m ctcr_planner``.
 
 ``plan EXAMPLE.yaml [--set key=value ...] [--json]`` solves one example problem and prints the
 result (exit status 0 with a plan, SUCCEEDED or UNREACHABLE; 1 otherwise).
+``ik X Y Z [--tangent TX TY TZ | --quaternion QX QY QZ QW] [--start L1..LN TH1..THN]`` prints, as
+one JSON line, the joint configurations whose tip reaches the pose (the planner's own multi-start
+inverse kinematics, ``Planner.inverse_kinematics``), nearest the start first, or the nearest
+reachable pose (exit status 0 if the target is reached, 1 otherwise).
 ``paper-tables`` re-solves the section 6.1 examples for the lambda2 values of the paper's Tables 2
 and 3 and prints the paper's values next to this implementation's.
 """
@@ -12,9 +16,17 @@ import json
 import math
 import sys
 
+import numpy as np
+
+from ctcr_planner.config import default_robot_file
+from ctcr_planner.model import load_robot
+
 from .examples import EXAMPLES_DIR, find_example, load_example
 from .planner import Planner
-from .problem import InvalidProblem
+from .problem import InvalidProblem, OrientationMode, PlanProblem
+
+# Paper section 6.1's y(0) = [L (m), theta (rad)] (notes items 9, 10): the ik verb's default start.
+PAPER_START = np.array([0.04, 0.06, 0.05, 0.5, 3.64, 3.84])
 
 PAPER_TABLE_FILES = ("6_1_ftl_deviation.yaml", "6_1_swept_area.yaml")
 
@@ -42,6 +54,21 @@ def add_parsers(subparsers) -> None:
     plan.set_defaults(func=run_plan)
     tables = subparsers.add_parser("paper-tables", help="the paper's Tables 2 and 3 next to ours")
     tables.set_defaults(func=run_paper_tables)
+    ik = subparsers.add_parser("ik", help="joint configurations that reach a tip pose (SI units)")
+    for axis in "xyz":
+        ik.add_argument(axis, type=float, help=f"tip position {axis} [m]")
+    orientation = ik.add_mutually_exclusive_group()
+    orientation.add_argument("--tangent", nargs=3, type=float, metavar=("TX", "TY", "TZ"),
+                             help="tip tangent target (normalised)")
+    orientation.add_argument("--quaternion", nargs=4, type=float, metavar=("QX", "QY", "QZ", "QW"),
+                             help="tip orientation target (normalised)")
+    ik.add_argument("--start", nargs="+", type=float, default=None,
+                    help="start configuration [L (m), theta (rad)] (default: paper 6.1's y(0))")
+    ik.add_argument("--robot", default=None, help="robot YAML (default: the shipped Table 1 robot)")
+    ik.add_argument("--position-tolerance", type=float, default=1e-3, help="[m] (default 1 mm)")
+    ik.add_argument("--orientation-tolerance", type=float, default=math.radians(1.0),
+                    help="[rad] (default 1 degree)")
+    ik.set_defaults(func=run_ik)
 
 
 def _json_safe(value):
@@ -73,6 +100,44 @@ def run_plan(args) -> int:
         for t, y in zip(summary["t"], summary["y"]):
             print(f"    t = {t:.2f}  " + " ".join(f"{v:9.5f}" for v in y))
     return 0 if result.status.has_plan else 1
+
+
+def _ik_problem(args, robot) -> PlanProblem:
+    """The PlanProblem whose target and start the ``ik`` arguments give."""
+    n = robot.n_tubes
+    start = PAPER_START if args.start is None else np.asarray(args.start, float)
+    if start.size != 2 * n:
+        raise InvalidProblem(f"--start needs {2 * n} values [L (m), theta (rad)], got {start.size}")
+    mode, tangent, quaternion = OrientationMode.NONE, None, None
+    if args.tangent is not None:
+        mode, tangent = OrientationMode.TANGENT, np.asarray(args.tangent) / np.linalg.norm(args.tangent)
+    if args.quaternion is not None:
+        mode = OrientationMode.FULL
+        quaternion = np.asarray(args.quaternion) / np.linalg.norm(args.quaternion)
+    return PlanProblem(start, np.array([args.x, args.y, args.z]), orientation_mode=mode,
+                       target_tangent=tangent, target_quaternion=quaternion,
+                       position_tolerance=args.position_tolerance,
+                       orientation_tolerance=args.orientation_tolerance)
+
+
+def run_ik(args) -> int:
+    """Print the IK solutions of the target as JSON; 0 if one reaches it, 1 otherwise."""
+    try:
+        robot = load_robot(args.robot or default_robot_file())
+        problem = _ik_problem(args, robot)
+        solutions = Planner(robot, intervals=1).inverse_kinematics(problem)
+    except (OSError, ValueError) as exc:   # InvalidProblem is a ValueError
+        print(f"ctcr_planner ik: error: {exc}", file=sys.stderr)
+        return 1
+    n = robot.n_tubes
+    reached = any(s.reaches(problem.position_tolerance, problem.orientation_tolerance)
+                  for s in solutions)
+    print(json.dumps({"reached": reached, "solutions": [{
+        "L": s.controls[:n].tolist(), "theta": s.controls[n:].tolist(),
+        "tip_position": s.tip_position.tolist(), "tip_tangent": s.tip_tangent.tolist(),
+        "position_error": s.position_error, "orientation_error": s.orientation_error,
+        "distance_from_start": s.distance} for s in solutions]}))
+    return 0 if reached else 1
 
 
 def paper_table_rows(file_name: str):

@@ -71,9 +71,11 @@ IPOPT_OPTIONS = {
     "sb": "yes",
 }
 # The reach constraint's radius and angle are this fraction inside the request's tolerances: the other
-# terms of (17) press the tip onto the constraint's boundary, and IPOPT may leave it outside by its
-# constraint tolerance and bound relaxation (~1e-6 relative here), never by 1e-3.
-REACH_TIGHTENING = 1e-3
+# terms of (17) press the tip onto the constraint's boundary, where IPOPT may leave it outside by its
+# constraint tolerance and bound relaxation (~1e-6 relative), and the discretised model's tip differs
+# from the exact BVP's by up to ~3e-6 m (4 RK4 steps per segment, Table 1 robot at full length,
+# against scipy in test_reach): 1 % of a 1 mm tolerance covers both.
+REACH_TIGHTENING = 1e-2
 # Share of a request's time limit that reach mode's inverse-kinematics multi-start may use.
 IK_TIME_SHARE = 0.3
 # Reach mode: at most this many IPOPT solves per request (one per start), each stopped after this

@@ -1,0 +1,154 @@
+"""Reach mode (issue 15): random reachable targets are reached within 1 mm (and 1 degree), checked
+by an independent integrator (scipy, reference_bvp); unreachable ones get the nearest reachable
+tip; the IK, the derived y_FTL, the out-of-time fallback and the ``ik`` verb."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from ctcr_planner.model import FollowTheLeaderCurve, load_robot, shared_model
+from ctcr_planner.model.ftl import check_follow_the_leader
+from ctcr_planner.model.robot import sample_configurations
+from ctcr_planner.ocp import (OrientationMode, Planner, PlanProblem, PlanStatus, TerminalMode,
+                              Weights)
+from ctcr_planner.ocp.ik import angle_between, nearest_equivalent
+from ctcr_planner.ocp.problem import NAVIGATION_DISTANCE_SMOOTHING
+from reference_bvp import reference_solve
+
+ROBOT = load_robot("config/robots/table1.yaml")
+M = 6
+PAPER_START = np.array([0.04, 0.06, 0.05, 0.5, 3.64, 3.84])
+TOLERANCE, ANGLE_TOLERANCE = 1e-3, np.radians(1.0)
+# A fixed sample of the whole joint space (bench/reach.py draws the same way): rotations in
+# [-2 pi, 2 pi], a quarter of the lengths with one exposed length at 95-100 % of its maximum.
+SAMPLE = sample_configurations(ROBOT, 14, np.random.default_rng(15))
+STARTS = [PAPER_START, SAMPLE[0]]
+TARGETS = SAMPLE[1:]
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return Planner(ROBOT, intervals=M, share_builds=True)
+
+
+def reach_problem(start, y_target, mode=OrientationMode.NONE, **changes) -> PlanProblem:
+    """planner_node's default request (reach mode, weights of 6.1) for the tip pose of y_target."""
+    tip = shared_model(ROBOT, 1, 4).solve(y_target)
+    unit = lambda v: v / np.linalg.norm(v)   # noqa: E731
+    fields = dict(weights=Weights(400, 0, 50, 5), orientation_mode=mode,
+                  target_tangent=unit(tip.tip_tangent), target_quaternion=unit(tip.tip_quaternion),
+                  length_unit=0.1, position_tolerance=TOLERANCE,
+                  orientation_tolerance=ANGLE_TOLERANCE, terminal_mode=TerminalMode.CONSTRAINT,
+                  distance_smoothing=NAVIGATION_DISTANCE_SMOOTHING)
+    fields = {"target_position": tip.tip_position, **fields, **changes}
+    return PlanProblem(np.asarray(start, float), **fields)
+
+
+def assert_reached_independently(result, problem):
+    """The final controls put scipy's tip (a different integrator and formulation) within the
+    tolerances of the target."""
+    assert result.status == PlanStatus.SUCCEEDED, result.message
+    reference = reference_solve(ROBOT, result.controls[-1], 1e-9, 1e-11,
+                                beta0_guess=result.backbones[-1].X[7 + ROBOT.n_tubes - 1:, 0])
+    error = np.linalg.norm(reference["tip_position"] - problem.target_position)
+    assert error <= TOLERANCE + 1e-6, (error, result.message)
+    if problem.orientation_mode == OrientationMode.TANGENT:
+        assert angle_between(reference["tip_R"][:, 2], problem.target_tangent) <= ANGLE_TOLERANCE + 1e-6
+    assert np.all(result.controls[:, :ROBOT.n_tubes] >= 0)
+    assert all(ROBOT.lengths_feasible(y[:ROBOT.n_tubes], tol=1e-8) for y in result.controls)
+    np.testing.assert_allclose(result.controls[0], problem.initial_controls, atol=1e-12)
+
+
+@pytest.mark.parametrize("start", range(len(STARTS)), ids=["paper_start", "random_start"])
+@pytest.mark.parametrize("target", range(len(TARGETS)))
+def test_every_sampled_reachable_position_target_is_reached(planner, start, target):
+    problem = reach_problem(STARTS[start], TARGETS[target])
+    assert_reached_independently(planner.solve(problem), problem)
+
+
+@pytest.mark.parametrize("mode", [OrientationMode.TANGENT, OrientationMode.FULL])
+@pytest.mark.parametrize("target", range(3))
+def test_sampled_pose_targets_are_reached_in_position_and_orientation(planner, mode, target):
+    problem = reach_problem(PAPER_START, TARGETS[target], mode)
+    result = planner.solve(problem)
+    assert_reached_independently(result, problem)
+    if mode == OrientationMode.FULL:
+        q = result.backbones[-1].tip_quaternion
+        angle = 2 * np.arccos(min(1.0, abs(np.dot(q / np.linalg.norm(q), problem.target_quaternion))))
+        assert angle <= ANGLE_TOLERANCE + 1e-6
+
+
+def test_an_unreachable_target_gets_a_plan_to_the_nearest_reachable_tip(planner):
+    problem = reach_problem(PAPER_START, PAPER_START, target_position=np.array([0.25, 0.0, 0.35]))
+    result = planner.solve(problem)
+    assert result.status == PlanStatus.UNREACHABLE, result.message
+    assert "nearest reachable tip" in result.message
+    np.testing.assert_allclose(result.final_tip_position, result.backbones[-1].tip_position, atol=1e-7)
+    distance = np.linalg.norm(result.final_tip_position - problem.target_position)
+    assert result.tip_position_error == pytest.approx(distance, rel=1e-9)
+    # No sampled configuration's tip comes nearer (the sample is an independent search).
+    model = shared_model(ROBOT, 1, 4)
+    sampled = min(np.linalg.norm(model.solve(y).tip_position - problem.target_position)
+                  for y in sample_configurations(ROBOT, 300, np.random.default_rng(1)))
+    assert distance <= sampled + 1e-6
+
+
+def test_ik_angles_are_the_equivalents_nearest_a_start_with_large_rotations(planner):
+    start = PAPER_START + np.r_[0, 0, 0, 4 * np.pi, -6 * np.pi, 2 * np.pi]
+    problem = reach_problem(start, TARGETS[2])
+    solutions = planner.inverse_kinematics(problem)
+    assert solutions and all(s.position_error <= TOLERANCE for s in solutions)
+    for solution in solutions:
+        assert np.all(np.abs(solution.controls[3:] - start[3:]) <= np.pi + 1e-12)
+    assert [s.distance for s in solutions] == sorted(s.distance for s in solutions)
+    np.testing.assert_allclose(nearest_equivalent([7.0, -7.0], [0.0, 0.0]),
+                               [7.0 - 2 * np.pi, -7.0 + 2 * np.pi])
+
+
+def test_the_derived_reference_is_the_ftl_configuration_that_reaches_the_target(planner):
+    problem = reach_problem(PAPER_START, TARGETS[4])
+    result = planner.solve(problem)
+    assert result.status == PlanStatus.SUCCEEDED, result.message
+    reference = result.reference_controls
+    check_follow_the_leader(ROBOT, reference)
+    l1 = float(np.sum(reference[:ROBOT.n_tubes]))
+    tip = FollowTheLeaderCurve(ROBOT, reference).position(l1)
+    assert np.linalg.norm(tip - problem.target_position) <= TOLERANCE
+
+
+def test_a_request_out_of_time_gets_the_verified_straight_line_plan(planner):
+    """No time for IPOPT: the plan is the motion to the first IK solution, verified, within 1 mm."""
+    problem = reach_problem(PAPER_START, TARGETS[0])
+    result = planner.solve(problem, time_limit=1e-3)
+    assert result.status == PlanStatus.SUCCEEDED and result.iterations == 0
+    assert "no optimal plan" in result.message and "time limit" in result.message
+    assert result.tip_position_error <= TOLERANCE
+    steps = np.diff(result.controls, axis=0)
+    np.testing.assert_allclose(steps, np.tile(steps[:1], (M, 1)), atol=1e-12)   # linear in t
+
+
+def test_penalty_mode_keeps_the_papers_soft_target(planner):
+    """The paper's M1 (10): the same request in penalty mode ends off the target (6.1: ~6 mm),
+    where the reach mode ends within the tolerance."""
+    problem = reach_problem(PAPER_START, PAPER_START, target_position=np.array([-0.04, 0.0, 0.1]),
+                            position_tolerance=0.01)
+    soft = planner.solve(dataclasses.replace(problem, terminal_mode=TerminalMode.PENALTY))
+    hard = planner.solve(problem)
+    assert soft.status == hard.status == PlanStatus.SUCCEEDED
+    assert soft.tip_position_error > 2e-3 and hard.tip_position_error <= 0.01
+
+
+def test_ik_verb_prints_configurations_that_reach_the_target(cli):
+    proc = cli("ik", "-0.04", "0", "0.1")
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["reached"] and out["solutions"]
+    model = shared_model(ROBOT, 1, 4)
+    for solution in out["solutions"]:
+        tip = model.solve(np.r_[solution["L"], solution["theta"]]).tip_position
+        assert np.linalg.norm(tip - [-0.04, 0, 0.1]) <= TOLERANCE
+    far = cli("ik", "0.3", "0", "0.4")
+    assert far.returncode == 1 and not json.loads(far.stdout)["reached"]
+    assert cli("ik", "0", "0", "0.1", "--start", "1").returncode == 1
