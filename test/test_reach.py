@@ -50,6 +50,7 @@ def assert_reached_independently(result, problem):
     """The final controls put scipy's tip (a different integrator and formulation) within the
     tolerances of the target."""
     assert result.status == PlanStatus.SUCCEEDED, result.message
+    assert result.iterations > 0 and "no optimal plan" not in result.message   # an optimum
     reference = reference_solve(ROBOT, result.controls[-1], 1e-9, 1e-11,
                                 beta0_guess=result.backbones[-1].X[7 + ROBOT.n_tubes - 1:, 0])
     error = np.linalg.norm(reference["tip_position"] - problem.target_position)
