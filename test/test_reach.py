@@ -153,3 +153,32 @@ def test_ik_verb_prints_configurations_that_reach_the_target(cli):
     far = cli("ik", "0.3", "0", "0.4")
     assert far.returncode == 1 and not json.loads(far.stdout)["reached"]
     assert cli("ik", "0", "0", "0.1", "--start", "1").returncode == 1
+
+
+def test_targets_in_a_row_through_ros_are_reached_by_plan_and_by_the_sim(ros):
+    """planner_node with its shipped defaults (reach mode) and sim_node: sampled reachable
+    target_poses one after another, each planned from where the robot stopped, end SUCCEEDED
+    within 1 mm, and so does the simulated robot's tip_pose."""
+    from ctcr_planner.msg import ExecutionStatus, PlanResult as PlanResultMsg
+    from test_nodes import Graph, pose
+
+    graph = Graph(ros)
+    graph.wait_for_joint_state()
+    model = shared_model(ROBOT, 1, 4)
+    statuses, previous_end = graph.received["execution_status"], None
+    for y in TARGETS[:5]:
+        target = model.solve(y).tip_position
+        seen = len(statuses)
+        graph.publish("target_pose", pose(target))
+        result = graph.next_result()
+        assert result.status == PlanResultMsg.STATUS_SUCCEEDED, result.message
+        assert result.tip_position_error <= TOLERANCE
+        assert ros.spin_until(lambda: any(s.state == ExecutionStatus.STATE_SUCCEEDED
+                                          for s in statuses[seen:])), "not executed"
+        tip = graph.after_now("tip_pose").pose.position
+        assert np.linalg.norm(np.array([tip.x, tip.y, tip.z]) - target) <= TOLERANCE
+        start = np.concatenate([result.points[0].segment_lengths, result.points[0].rotations])
+        if previous_end is not None:   # planned from where the robot stopped
+            np.testing.assert_allclose(start, previous_end, atol=1e-6)
+        previous_end = np.concatenate([result.points[-1].segment_lengths,
+                                       result.points[-1].rotations])
