@@ -67,8 +67,10 @@ def report(kind, rows):
     angles = np.degrees([r.tip_tangent_error for r in results])
     within = [r.status == PlanStatus.SUCCEEDED and r.tip_position_error <= 1e-3
               and (kind == "position" or np.degrees(r.tip_tangent_error) <= 1.0) for r in results]
-    fallbacks = sum("failed start" in r.message or "no optimal plan" in r.message for r in results)
-    limited = sum("time limit" in r.message or "iteration limit" in r.message for r in results)
+    straight_line = sum("no optimal plan" in r.message for r in results)
+    later_start = sum("failed start" in r.message for r in results)
+    limited = sum(r.message.count("time limit") + r.message.count("iteration limit") for r in results)
+    final_limited = sum(r.status == PlanStatus.TIME_LIMIT for r in results)
     statuses = {}
     for r in results:
         statuses[r.status.name] = statuses.get(r.status.name, 0) + 1
@@ -82,8 +84,10 @@ def report(kind, rows):
              f"{np.nanmax(angles):.4f}" if kind != "position" else ""))
     print(f"  solve time [s]: p50 {np.percentile(times, 50):.3f}, p95 {np.percentile(times, 95):.3f}, "
           f"max {times.max():.3f}")
-    print(f"  IPOPT iterations: p50 {np.percentile(iterations, 50):.0f}, max {iterations.max()}; "
-          f"fallback needed: {fallbacks}; stopped by an iteration or time limit: {limited}")
+    print(f"  IPOPT iterations: p50 {np.percentile(iterations, 50):.0f}, max {iterations.max()}")
+    print(f"  fallbacks: optimum from a later start {later_start}, verified straight-line plan "
+          f"{straight_line}; IPOPT attempts stopped by the iteration or time limit {limited}; "
+          f"answers TIME_LIMIT {final_limited}")
     for r, t in rows:
         if not (r.status == PlanStatus.SUCCEEDED and r.tip_position_error <= 1e-3):
             print(f"    {r.status.name} {1e3 * r.tip_position_error:.3f} mm {t:.2f} s: {r.message[:200]}")
