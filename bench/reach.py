@@ -2,6 +2,12 @@
 
     .venv/bin/python bench/reach.py [--targets 200] [--starts 4] [--kinds position tangent full]
                                     [--time-limit 3] [--seed 0]
+    .venv/bin/python bench/reach.py --ros 40
+
+``--ros N``: N targets of the same sampler as target_pose messages to planner_node (its shipped
+parameters, m = 10) with sim_node executing each plan (0.5 s), one after another, each from where
+the robot stopped (in-process nodes, the tests' harness); reports the plans' and the simulated
+tips' errors and the time from target to result.
 
 Targets are the tips (and for tangent/full targets the tip tangent / tip orientation) of random
 configurations over the whole joint space (``sample_configurations``: rotations in [-2 pi, 2 pi],
@@ -23,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(ROOT), str(ROOT / "bench")]
+sys.path[:0] = [str(ROOT), str(ROOT / "bench"), str(ROOT / "test")]
 
 from machine import machine_line  # noqa: E402
 
@@ -93,6 +99,45 @@ def report(kind, rows):
             print(f"    {r.status.name} {1e3 * r.tip_position_error:.3f} mm {t:.2f} s: {r.message[:200]}")
 
 
+def run_ros(robot, count: int, rng) -> None:
+    """The ``--ros`` mode (module docstring)."""
+    from conftest import make_harness
+    from rclpy.parameter import Parameter
+    from test_nodes import Graph, pose
+
+    from ctcr_planner.msg import ExecutionStatus
+    from ctcr_planner.msg import PlanResult as PlanResultMsg
+
+    harness = make_harness("single")
+    graph = Graph(harness, planner=[Parameter("intervals", value=10)])
+    graph.wait_for_joint_state()
+    statuses, model = graph.received["execution_status"], Planner(robot, 1).model
+    plan_errors, sim_errors, latencies, succeeded = [], [], [], 0
+    try:
+        for y in sample_configurations(robot, count, rng):
+            target = model.solve(y).tip_position
+            seen = len(statuses)
+            tic = time.perf_counter()
+            graph.publish("target_pose", pose(target))
+            result = graph.next_result()
+            latencies.append(time.perf_counter() - tic)
+            succeeded += result.status == PlanResultMsg.STATUS_SUCCEEDED
+            plan_errors.append(result.tip_position_error)
+            harness.spin_until(lambda: any(s.state in (ExecutionStatus.STATE_SUCCEEDED,
+                                                       ExecutionStatus.STATE_REJECTED)
+                                           for s in statuses[seen:]))
+            tip = graph.after_now("tip_pose").pose.position
+            sim_errors.append(float(np.linalg.norm(np.array([tip.x, tip.y, tip.z]) - target)))
+    finally:
+        harness.close()
+    plan_errors, sim_errors = 1e3 * np.array(plan_errors), 1e3 * np.array(sim_errors)
+    print(f"\nthrough ROS: {count} target_poses in a row: {succeeded} SUCCEEDED; plan tip error "
+          f"[mm] max {plan_errors.max():.4f} ({np.sum(plan_errors <= 1)} within 1 mm); sim tip_pose "
+          f"error [mm] max {sim_errors.max():.4f} ({np.sum(sim_errors <= 1)} within 1 mm); target "
+          f"to result [s] p50 {np.percentile(latencies, 50):.3f}, p95 "
+          f"{np.percentile(latencies, 95):.3f}, max {max(latencies):.3f}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--robot", default=str(ROOT / "config" / "robots" / "table1.yaml"))
@@ -102,9 +147,13 @@ def main():
     ap.add_argument("--time-limit", type=float, default=3.0)
     ap.add_argument("--intervals", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--ros", type=int, default=0, metavar="N",
+                    help="send N targets through planner_node and sim_node instead")
     args = ap.parse_args()
     print(machine_line())
     robot = load_robot(args.robot)
+    if args.ros:
+        return run_ros(robot, args.ros, np.random.default_rng(args.seed))
     planner = Planner(robot, intervals=args.intervals)
     rng = np.random.default_rng(args.seed)
     starts = [PAPER_START] + list(sample_configurations(robot, args.starts - 1, rng))
