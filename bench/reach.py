@@ -99,6 +99,31 @@ def report(kind, rows):
             print(f"    {r.status.name} {1e3 * r.tip_position_error:.3f} mm {t:.2f} s: {r.message[:200]}")
 
 
+def run_outside(planner, starts, count, rng, time_limit):
+    """Targets outside the workspace (random directions, 0.35-1 m from the base; tube 1 is
+    0.33 m long): each must be UNREACHABLE, with a plan to the nearest reachable tip."""
+    directions = rng.standard_normal((count, 3))
+    directions[:, 2] = np.abs(directions[:, 2])
+    targets = (directions / np.linalg.norm(directions, axis=1, keepdims=True)
+               * rng.uniform(0.35, 1.0, (count, 1)))
+    rows = []
+    for start in starts:
+        for target in targets:
+            problem = reach_problem(start, planner.model.solve(start), "position")
+            problem.target_position = target
+            tic = time.perf_counter()
+            result = planner.solve(problem, time_limit=time_limit)
+            rows.append((result, time.perf_counter() - tic))
+    times = np.array([t for _, t in rows])
+    statuses = {}
+    for r, _ in rows:
+        statuses[r.status.name] = statuses.get(r.status.name, 0) + 1
+    print(f"\noutside targets: {len(rows)} requests; statuses {statuses}; time [s] p50 "
+          f"{np.percentile(times, 50):.3f}, p95 {np.percentile(times, 95):.3f}, max {times.max():.3f}; "
+          f"nearest-tip distance to the target [m]: min "
+          f"{min(r.tip_position_error for r, _ in rows):.4f}")
+
+
 def run_ros(robot, count: int, rng) -> None:
     """The ``--ros`` mode (module docstring)."""
     from conftest import make_harness
@@ -147,6 +172,8 @@ def main():
     ap.add_argument("--time-limit", type=float, default=3.0)
     ap.add_argument("--intervals", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--outside", type=int, default=25, metavar="N",
+                    help="N targets outside the workspace per start (UNREACHABLE expected)")
     ap.add_argument("--ros", type=int, default=0, metavar="N",
                     help="send N targets through planner_node and sim_node instead")
     args = ap.parse_args()
@@ -162,6 +189,8 @@ def main():
           f"seed {args.seed}, time limit {args.time_limit} s")
     for kind in args.kinds:
         report(kind, run_kind(planner, starts, targets, kind, args.time_limit))
+    if args.outside:
+        run_outside(planner, starts, args.outside, rng, args.time_limit)
 
 
 if __name__ == "__main__":

@@ -45,6 +45,9 @@ ANGLE_SCALE = np.radians(1.0)    # [rad]: ... 1 degree of orientation error
 REGULARISATION = 1e-4            # weight of |y - y_s|^2 (selects, among solutions, one near y_s)
 RELATIVE_OFFSETS = (0.0, 0.5 * np.pi, np.pi, 1.5 * np.pi)
 FTL_OFFSETS = (0.0, np.pi)
+# A target beyond tube 1's maximum length is out of reach whatever the configuration: only this
+# many starts look for the nearest reachable tip (every start ends fully extended towards it).
+OUT_OF_REACH_STARTS = 3
 IK_IPOPT_OPTIONS = {"tol": 1e-10, "acceptable_tol": 1e-8, "max_iter": 60, "print_level": 0,
                     "sb": "yes", "mu_strategy": "adaptive", "linear_solver": "mumps"}
 
@@ -155,6 +158,8 @@ class InverseKinematics:
         else:
             guesses = [start] + [np.concatenate([start[:n + 1], start[n + 1:] + np.asarray(offsets)])
                                  for offsets in itertools.product(RELATIVE_OFFSETS, repeat=n - 1)]
+        if beyond_reach(self.model.robot, target):
+            guesses = guesses[:OUT_OF_REACH_STARTS]
         for guess in guesses:
             yield self._towards_azimuth(guess, target)
 
@@ -255,6 +260,12 @@ class IkSearch:
                 self.nearest = solution
             if time.monotonic() > deadline:
                 return
+
+
+def beyond_reach(robot, target) -> bool:
+    """True if no configuration reaches ``target``: the tip is at most the backbone's length
+    l_1 <= max_length_1 from the base."""
+    return bool(np.linalg.norm(target) > robot.max_lengths[0])
 
 
 def orientation_error(mode, backbone, target_tangent, target_quaternion) -> float:

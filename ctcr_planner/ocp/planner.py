@@ -49,7 +49,8 @@ from ctcr_planner.model.equations import directors
 from ctcr_planner.model.ftl import nearest_follow_the_leader
 
 from .grid import resample_directions, resample_in_time, time_nodes
-from .ik import IkSearch, IkSolution, InverseKinematics, angle_between, orientation_error
+from .ik import (IkSearch, IkSolution, InverseKinematics, angle_between, beyond_reach,
+                 orientation_error)
 from .nlp import TranscribedOcp, shared_transcription
 from .problem import (InvalidProblem, OrientationMode, PlanProblem, TerminalMode, VolumeMeasure,
                       check_intervals, validate_problem)
@@ -390,7 +391,8 @@ class Planner:
         IK_TIME_SHARE of the request's time limit."""
         deadline = time.monotonic() + IK_TIME_SHARE * budget.remaining()
         aligned, reference = [], problem.reference_controls
-        if _needs_reference(problem) and problem.orientation_mode == OrientationMode.NONE:
+        if (_needs_reference(problem) and problem.orientation_mode == OrientationMode.NONE
+                and not beyond_reach(self.robot, problem.target_position)):
             # An FTL configuration has N + 1 free controls: it can reach a position (N = 3),
             # generically not a position and an orientation.
             aligned = list(itertools.islice(self._ik_search(problem, deadline, True), 1))
