@@ -447,7 +447,6 @@ def bad_plan_inputs():
         ("target_pose", pose([float("nan"), 0.0, 0.1]), "nan"),
         ("target_pose", pose([float("inf"), 0.0, 0.1]), "inf"),
         ("target_pose", pose(TARGET_6_1, frame="world"), "frame"),
-        ("target_pose", pose(TARGET_6_1, frame=""), "frame"),
         ("target_path", Path(header=pose(TARGET_6_1).header), "empty"),
         ("plan_request", nan_request, "nan"),
         ("plan_request", inf_request, "inf"),
@@ -475,13 +474,47 @@ def test_every_bad_input_gets_its_error_and_the_next_request_succeeds(ros):
     assert (result.request_id, result.status) == ("valid-after-bad", PlanResult.STATUS_SUCCEEDED)
 
 
+def test_a_target_before_the_first_joint_state_waits_for_it_and_an_empty_frame_is_the_planners(ros):
+    """MoveIt-like patience: a request that arrives before the robot's first state is planned
+    from that state once it comes (within state_timeout); a newer one replaces it (PREEMPTED);
+    an empty frame_id means the planner's frame; shutdown answers a waiting request CANCELLED."""
+    graph = Graph(ros, sim=False, planner=[Parameter("state_timeout", value=30.0)])
+    joint_pub = graph.user.create_publisher(JointState, "joint_states", QOS["joint_states"])
+    graph.publish("target_pose", pose(TARGET_6_1))
+    graph.publish("target_pose", pose(TARGET_6_1, frame=""))
+    replaced = graph.next_result()
+    assert replaced.status == PlanResult.STATUS_PREEMPTED, replaced.message
+    assert "waiting for the first joint_states" in replaced.message
+    ros.spin_for(0.3)
+    assert len(graph.received["plan_result"]) == 1   # the newer one still waits
+    start = np.array(PAPER_INITIAL_CONTROLS) + [0.0, 0.0, 0.005, 0.0, 0.0, 0.1]
+    assert ros.wait_for_subscribers(joint_pub)
+    joint_pub.publish(joint_state(start))
+    result = graph.next_result()
+    assert result.status == PlanResult.STATUS_SUCCEEDED, result.message
+    assert result.header.frame_id == FRAME
+    np.testing.assert_allclose(np.r_[result.points[0].segment_lengths, result.points[0].rotations],
+                               start, atol=1e-12)
+
+
+def test_a_request_waiting_for_the_first_state_is_cancelled_at_shutdown(ros):
+    graph = Graph(ros, sim=False, planner=[Parameter("state_timeout", value=30.0)])
+    graph.publish("target_pose", pose(TARGET_6_1))
+    assert ros.spin_until(lambda: graph.planner._awaiting is not None)
+    ros.executor.remove_node(graph.planner)
+    graph.planner.destroy_node()
+    ros.nodes.remove(graph.planner)
+    result = graph.next_result()
+    assert result.status == PlanResult.STATUS_CANCELLED, result.message
+
+
 def joint_state(controls, names=None) -> JointState:
     return JointState(name=names or joint_names(N_TUBES),
                       position=controls_to_joints(controls, N_TUBES).tolist())
 
 
 def test_the_initial_condition_is_the_last_good_joint_state(ros):
-    graph = Graph(ros, sim=False)
+    graph = Graph(ros, sim=False, planner=[Parameter("state_timeout", value=0.3)])
     joint_pub = graph.user.create_publisher(JointState, "joint_states", QOS["joint_states"])
     assert ros.wait_for_subscribers(joint_pub)
     nan_state = joint_state(PAPER_INITIAL_CONTROLS)
@@ -492,7 +525,7 @@ def test_the_initial_condition_is_the_last_good_joint_state(ros):
     graph.publish("target_pose", pose(TARGET_6_1))
     result = graph.next_result()
     assert result.status == PlanResult.STATUS_INVALID_REQUEST
-    assert "no joint_states" in result.message
+    assert "no joint_states within state_timeout" in result.message
 
     start = np.array(PAPER_INITIAL_CONTROLS) + [0.0, 0.0, 0.005, 0.0, 0.0, 0.1]
     joint_pub.publish(joint_state(start))

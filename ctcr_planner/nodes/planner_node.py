@@ -81,6 +81,7 @@ from .topics import COMPUTE_PLAN_SERVICE, QOS
 
 WEIGHT_RANGE = (0.0, 1e6)
 MAX_INTERVALS = 200
+STATE_POLL_PERIOD = 0.05         # s: how often a request waiting for the first state is checked
 WORKER_STOP_TIMEOUT = 30.0       # s: shutdown waits this long for a solve to stop
 RESULT_DELIVERY_TIMEOUT = 2.0    # s: and this long for the subscribers to acknowledge the results
 VOLUME_MEASURES = {"ftl_deviation": VolumeMeasure.FTL_DEVIATION, "swept_area": VolumeMeasure.SWEPT_AREA}
@@ -109,6 +110,9 @@ PARAMETERS = (
     ParamSpec("intervals", 10, "number m of pseudo-time intervals", (1, MAX_INTERVALS)),
     ParamSpec("time_limit", 3.0, "wall-clock limit of a request [s] (inverse kinematics, solves "
               "and fallbacks)", (0.01, 3600.0)),
+    ParamSpec("state_timeout", 2.0,
+              "how long a request waits for the first joint_states before it is rejected [s]",
+              (0.0, 60.0)),
     ParamSpec("trajectory_duration", 5.0,
               "duration of the published trajectory: time_from_start = t * duration [s]",
               (0.01, 3600.0)),
@@ -182,6 +186,8 @@ class PlannerNode(Node):
         self._ids = itertools.count(1)
         self._lock = threading.Condition()
         self._pending: PlanJob | None = None
+        self._awaiting: tuple[PlanRequest, PlanJob] | None = None   # waits for the first state
+        self._state_timer = None
         self._running: PlanJob | None = None
         self._closing = False
         self.solver_ready = threading.Event()   # set once the worker built the default solver
@@ -241,6 +247,8 @@ class PlannerNode(Node):
             self.get_logger().warning(f"joint_states ignored: {exc}", throttle_duration_sec=5.0)
             return
         self._joint_controls = joints_to_controls(joints, self.n_tubes)
+        if self._awaiting is not None:
+            self._retry_awaiting()
 
     def _request_from_parameters(self, header: Header, target_pose) -> PlanRequest:
         """A PlanRequest with the parameters' weights, mode and limits for the tip target
@@ -286,37 +294,95 @@ class PlannerNode(Node):
     # ---- requests --------------------------------------------------------------------------------
 
     def _handle(self, source: str, make_request, call: PendingCall | None = None) -> None:
-        """Build and check a request; answer INVALID_REQUEST at once, or queue it for the worker."""
+        """Build a request, then check it (:meth:`_accept`)."""
         received = time.monotonic()
         request_id = f"plan-{next(self._ids)}"
         try:
             request = make_request()
-            request_id = request.request_id or request_id
-            self.get_logger().info(
-                f"request {request_id} from {source}: target "
-                f"{np.round(position_array(request.target_position), 4).tolist()} m, "
-                f"{len(request.path.poses)} path poses")
-            job = self._job(request, request_id, received)
         except InvalidProblem as exc:
-            result = PlanResult(PlanStatus.INVALID_REQUEST, str(exc), request_id=request_id)
-            self._answer(PlanJob(request_id, None, self._parameter("frame_id"), 0, 0.0, 0.0,
-                                 received, call), result)
+            self._reject(self._unsolved_job(request_id, received, call), exc)
             return
-        job.call = call
+        request_id = request.request_id or request_id
+        self.get_logger().info(
+            f"request {request_id} from {source}: target "
+            f"{np.round(position_array(request.target_position), 4).tolist()} m, "
+            f"{len(request.path.poses)} path poses")
+        self._accept(request, self._unsolved_job(request_id, received, call))
+
+    def _accept(self, request: PlanRequest, unsolved: PlanJob) -> None:
+        """Answer INVALID_REQUEST at once, queue the request for the worker, or, if it needs the
+        robot's state before the first joint_states (and state_timeout has not passed since its
+        reception), keep it until that state arrives."""
+        try:
+            job = self._job(request, unsolved.request_id, unsolved.received)
+        except _AwaitingState:
+            self._await_state(request, unsolved)
+            return
+        except InvalidProblem as exc:
+            self._reject(unsolved, exc)
+            return
+        job.call = unsolved.call
+        self._preempt_awaiting(job.request_id)
         self._submit(job)
+
+    def _unsolved_job(self, request_id: str, received: float, call) -> PlanJob:
+        """The job of a request before (or without) its validation: what an answer needs."""
+        return PlanJob(request_id, None, self._parameter("frame_id"), 0, 0.0, 0.0, received, call)
+
+    def _reject(self, unsolved: PlanJob, exc: InvalidProblem) -> None:
+        self._answer(unsolved, PlanResult(PlanStatus.INVALID_REQUEST, str(exc),
+                                          request_id=unsolved.request_id))
+
+    # ---- requests that wait for the robot's state ---------------------------------------------------
+
+    def _await_state(self, request: PlanRequest, unsolved: PlanJob) -> None:
+        """Keep ``request`` until the first joint_states (one at a time: a newer request replaces
+        it, answered PREEMPTED); retried on every joint state and every STATE_POLL_PERIOD."""
+        self._preempt_awaiting(unsolved.request_id)
+        self._awaiting = (request, unsolved)
+        self.get_logger().info(f"request {unsolved.request_id}: waiting up to "
+                               f"{self._parameter('state_timeout'):g} s for the first joint_states")
+        if self._state_timer is None:
+            self._state_timer = self.create_timer(STATE_POLL_PERIOD, self._retry_awaiting)
+
+    def _preempt_awaiting(self, request_id: str) -> None:
+        if self._awaiting is not None:
+            replaced, self._awaiting = self._awaiting[1], None
+            self._answer(replaced, PlanResult(
+                PlanStatus.PREEMPTED, f"preempted by {request_id} while waiting for the first "
+                "joint_states", request_id=replaced.request_id))
+
+    def _retry_awaiting(self) -> None:
+        """Check the waiting request again: planned once a state is there, rejected once
+        state_timeout has passed; the poll timer goes when nothing waits."""
+        if self._awaiting is not None:
+            request, unsolved = self._awaiting
+            waited = time.monotonic() - unsolved.received
+            if self._joint_controls is not None or waited >= self._parameter("state_timeout"):
+                self._awaiting = None
+                self._accept(request, unsolved)
+        if self._awaiting is None and self._state_timer is not None:
+            self.destroy_timer(self._state_timer)
+            self._state_timer = None
 
     def _job(self, request: PlanRequest, request_id: str, received: float) -> PlanJob:
         """The validated job of a request; raises InvalidProblem with the reason."""
         frame = self._parameter("frame_id")
-        if request.header.frame_id != frame:
+        if not request.header.frame_id:
+            self.get_logger().warning(f"a request with an empty frame_id is taken in the planner's "
+                                      f"frame {frame!r}", once=True)
+        elif request.header.frame_id != frame:
             raise InvalidProblem(f"frame {request.header.frame_id!r}: targets must be given in the "
                                  f"planner's frame {frame!r}")
         if request.path.poses and request.path.header.frame_id not in ("", frame):
             raise InvalidProblem(f"path frame {request.path.header.frame_id!r} is not {frame!r}")
         _check_request_fields(request, frame)
         if len(request.initial_controls) == 0 and self._joint_controls is None:
-            raise InvalidProblem("no initial condition: no joint_states received yet and the "
-                                 "request gives no initial_controls")
+            timeout = self._parameter("state_timeout")
+            if time.monotonic() - received < timeout:
+                raise _AwaitingState()
+            raise InvalidProblem(f"no initial condition: no joint_states within state_timeout = "
+                                 f"{timeout:g} s and the request gives no initial_controls")
         problem = problem_from_request(
             request, request_id, initial_controls=self._joint_controls,
             reference_controls=array_parameter(self, "reference_controls") or None,
@@ -448,6 +514,9 @@ class PlannerNode(Node):
             self._lock.notify()
         if queued is not None:
             self._cancel(queued, "cancelled before its solve started: the planner is shutting down")
+        if self._awaiting is not None:
+            self._cancel(self._awaiting[1], "cancelled while waiting for the first joint_states: "
+                         "the planner is shutting down")
         if running is not None:
             self.get_logger().info(f"shutting down: cancelling the solve of {running.request_id}")
         self._worker.join(timeout=WORKER_STOP_TIMEOUT)
@@ -455,6 +524,11 @@ class PlannerNode(Node):
             self._cancel(running, "cancelled: the planner shut down before its solve stopped")
         self._result_pub.wait_for_all_acked(Duration(seconds=RESULT_DELIVERY_TIMEOUT))
         super().destroy_node()
+
+
+class _AwaitingState(Exception):
+    """The request needs the robot's state, none has arrived yet, and state_timeout has not
+    passed since its reception (planner_node keeps it)."""
 
 
 def _check_request_fields(request: PlanRequest, frame: str) -> None:
