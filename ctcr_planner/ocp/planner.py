@@ -31,7 +31,25 @@ limit is checked in IPOPT's intermediate callback (the same per-iteration granul
 
 Verification: after IPOPT converges, the stand-alone forward kinematics ``model.solve`` is run at
 every node from the NLP's state; if it fails or its backbone differs from the NLP's by more than
-``verification_tolerance`` the result is SOLVER_ERROR, never a silent plan.
+``verification_tolerance`` the result is SOLVER_ERROR, never a silent plan. A verified plan is
+SUCCEEDED only if its tip ends within ``position_tolerance`` (and, in CONSTRAINT mode, within
+``orientation_tolerance``), otherwise UNREACHABLE, whatever the weights.
+
+Reach (``TerminalMode.CONSTRAINT``): the target is a constraint at t_m (``_reach_bounds``, 1 %
+inside the tolerances), in an NLP of its own (penalty-mode solves keep the NLP without these rows).
+Terminal configurations come from the multi-start inverse kinematics (``ik.py``), searched lazily:
+first the follow-the-leader configuration that reaches the target (position targets with a derived
+y_FTL), then the general solutions nearest y(0). Each attempt starts IPOPT from y(t) interpolated
+linearly from y(0) to a terminal configuration, with the equilibria at the nodes (a feasible
+start), and is stopped after REACH_ITERATION_LIMIT iterations; at most MAX_REACH_ATTEMPTS attempts,
+then the verified straight-line motion to the first solution is the plan. A target no IK start
+reaches (searched within IK_TIME_SHARE of the time limit) is UNREACHABLE, planned to the nearest
+reachable pose. The time limit covers the whole request.
+
+Reference: a request with the FTL deviation (13), lambda2 > 0 and no y_FTL gets the
+follow-the-leader configuration that reaches the target position, nearest y(0); without one (an
+orientation target, or none found), the nearest FTL configuration of the first IK solution
+(``nearest_follow_the_leader``). ``PlanResult.reference_controls`` holds the y_FTL used.
 """
 
 from __future__ import annotations
