@@ -73,7 +73,7 @@ def controls(result) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def tangent_target(data: PlanData) -> np.ndarray | None:
     """The unit target tangent n_tar of the plan, or None when there is no tangent target."""
-    from ctcr_planner.nodes.plan_messages import rotation_z_axis
+    from ctcr_planner.model.geometry import rotation_z_axis
     from ctcr_planner.ocp import OrientationMode
 
     request = data.request

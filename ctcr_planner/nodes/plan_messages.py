@@ -15,6 +15,7 @@ from nav_msgs.msg import Path
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from ctcr_planner.model.geometry import rotation_z_axis
 from ctcr_planner.model.joints import controls_to_joints, joint_names
 from ctcr_planner.msg import ControlPoint, PlanProgress, PlanRequest
 from ctcr_planner.msg import PlanResult as PlanResultMsg
@@ -33,11 +34,6 @@ def quaternion_array(name: str, q: Quaternion) -> np.ndarray:
     if not np.all(np.isfinite(array)) or abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
         raise InvalidProblem(f"{name}: must be a finite unit quaternion, got {array.tolist()}")
     return array / norm
-
-
-def rotation_z_axis(x: float, y: float, z: float, w: float) -> np.ndarray:
-    """Third column of the rotation matrix of the unit quaternion (x, y, z, w) (unchecked)."""
-    return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
 
 
 def z_axis(name: str, q: Quaternion) -> np.ndarray:
