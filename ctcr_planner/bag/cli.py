@@ -1,4 +1,5 @@
-"""CLI verbs on bags: ``plot BAG -o DIR``, ``replay BAG``, ``bag-info BAG``.
+"""CLI verbs on bags: ``plot BAG -o DIR``, ``bag-info BAG`` (``replay BAG`` starts a node:
+:mod:`ctcr_planner.nodes.cli`).
 
 Bad input (missing or damaged bag, unknown type, empty bag) prints one ``error:`` line on stderr
 and exits with status 1.
@@ -7,7 +8,6 @@ and exits with status 1.
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 from ctcr_planner import config
 
@@ -20,7 +20,7 @@ def default_robot_file() -> str:
 
 
 def add_bag_parsers(subparsers) -> None:
-    """Register the ``plot``, ``replay`` and ``bag-info`` verbs."""
+    """Register the ``plot`` and ``bag-info`` verbs."""
     p = subparsers.add_parser("plot", help="paper-style PNG figures from a recorded bag")
     p.add_argument("bag", help="bag directory or .mcap file")
     p.add_argument("-o", "--output", default="plots", help="output directory (default: plots)")
@@ -28,16 +28,6 @@ def add_bag_parsers(subparsers) -> None:
     p.add_argument("--recover", action="store_true",
                    help="read the complete chunks of a truncated bag (killed recorder)")
     p.set_defaults(func=run_plot)
-
-    p = subparsers.add_parser("replay", help="republish a bag with its QoS and timing")
-    p.add_argument("bag", help="bag directory or .mcap file")
-    p.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1)")
-    p.add_argument("--start-offset", type=float, default=0.0, help="skip the first seconds")
-    p.add_argument("--topics", nargs="+", default=[], help="only these topics")
-    p.add_argument("--loop", action="store_true", help="repeat until interrupted")
-    p.add_argument("--wait-for-subscribers", type=float, default=5.0,
-                   help="bounded wait [s] for subscribers of volatile topics (default 5)")
-    p.set_defaults(func=run_replay_verb)
 
     p = subparsers.add_parser("bag-info", help="topics, types, counts and time span of a bag")
     p.add_argument("bag", help="bag directory or .mcap file")
@@ -60,24 +50,6 @@ def run_plot(args) -> int:
     except (BagError, OSError, ValueError) as exc:
         return _fail("plot", exc)
     return 0
-
-
-def run_replay_verb(args) -> int:
-    """``replay``: the replay_node, with the verb's options as its parameters."""
-    from ctcr_planner.nodes.replay_node import main as replay_node_main
-
-    if not Path(args.bag).exists():
-        return _fail("replay", BagError(f"no such bag: {args.bag}"))
-    parameters = {"bag": str(args.bag), "rate": float(args.rate),
-                  "start_offset": float(args.start_offset), "loop": bool(args.loop),
-                  "wait_for_subscribers": float(args.wait_for_subscribers)}
-    if args.topics:
-        parameters["topics"] = "[" + ",".join(args.topics) + "]"
-    ros_args = []
-    for name, value in parameters.items():
-        text = str(value).lower() if isinstance(value, bool) else str(value)  # YAML booleans
-        ros_args += ["-p", f"{name}:={text}"]
-    return replay_node_main(["replay", "--ros-args", *ros_args])
 
 
 def run_bag_info(args) -> int:
