@@ -42,12 +42,14 @@ install(DIRECTORY ctcr_planner/
 
 # ros2 run looks for executables in lib/<package>/. Each launcher puts its own prefix on
 # AMENT_PREFIX_PATH when it is missing (started without a sourced environment).
+# The list of executables is ctcr_planner/ros2_run.py's NODE_MODULES (setup.py derives the console
+# scripts from it too).
 find_package(Python3 REQUIRED COMPONENTS Interpreter)
-set(ctcr_executables
-  "planner_node=ctcr_planner.nodes.planner_node"
-  "sim_node=ctcr_planner.nodes.sim_node"
-  "recorder_node=ctcr_planner.nodes.recorder_node"
-  "replay_node=ctcr_planner.nodes.replay_node")
+set(ctcr_executables_source "${CMAKE_CURRENT_SOURCE_DIR}/ctcr_planner/ros2_run.py")
+execute_process(
+  COMMAND "${Python3_EXECUTABLE}" "${ctcr_executables_source}" --cmake-list
+  OUTPUT_VARIABLE ctcr_executables OUTPUT_STRIP_TRAILING_WHITESPACE COMMAND_ERROR_IS_FATAL ANY)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS "${ctcr_executables_source}")
 foreach(entry IN LISTS ctcr_executables)
   string(REPLACE "=" ";" parts "${entry}")
   list(GET parts 0 executable)

@@ -11,6 +11,7 @@ either build, and ``pip uninstall ctcr-planner`` removes everything.
 """
 
 import os
+import runpy
 import subprocess
 import sys
 import sysconfig
@@ -20,6 +21,10 @@ from setuptools import setup
 from setuptools.command.build import build
 
 ROOT = Path(__file__).resolve().parent
+# The one list of node executables (CMakeLists.txt writes the ros2 run launchers from it too).
+ROS2_RUN = runpy.run_path(str(ROOT / "ctcr_planner" / "ros2_run.py"))
+NODE_SCRIPTS = [f"{ROS2_RUN['console_script_name'](exe)} = {module}:main"
+                for exe, module in ROS2_RUN["NODE_MODULES"].items()]
 
 
 def run_cmake(build_dir: Path, stage: Path) -> None:
@@ -71,10 +76,7 @@ setup(
     entry_points={
         "console_scripts": [
             "ctcr-planner = ctcr_planner.__main__:main",
-            "ctcr-planner-node = ctcr_planner.nodes.planner_node:main",
-            "ctcr-sim-node = ctcr_planner.nodes.sim_node:main",
-            "ctcr-recorder-node = ctcr_planner.nodes.recorder_node:main",
-            "ctcr-replay-node = ctcr_planner.nodes.replay_node:main",
+            *NODE_SCRIPTS,
         ],
     },
     zip_safe=False,

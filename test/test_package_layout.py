@@ -78,3 +78,23 @@ def test_the_environment_drops_an_rmw_implementation_the_venv_lacks():
         assert done.returncode == 0, done.stderr
         assert done.stdout.split() == [f"rmw={kept}", "rmw_fastrtps_cpp"], done.stdout
         assert (f"RMW_IMPLEMENTATION={chosen} is not installed" in done.stderr) == (not kept)
+
+
+def test_the_executable_list_is_one_list_of_node_modules_with_a_main():
+    """ros2_run.NODE_MODULES is the source: CMakeLists.txt reads it (``--cmake-list``) and setup.py
+    derives the console scripts from it; every ``nodes/*_node.py`` is in it."""
+    import ast
+    import subprocess
+
+    from ctcr_planner.ros2_run import NODE_MODULES
+
+    listed = subprocess.run([sys.executable, str(REPO / "ctcr_planner" / "ros2_run.py"),
+                             "--cmake-list"], capture_output=True, text=True, check=True).stdout
+    assert dict(entry.split("=") for entry in listed.strip().split(";")) == NODE_MODULES
+    assert set(NODE_MODULES) == {p.stem for p in (REPO / "ctcr_planner" / "nodes").glob("*_node.py")}
+    for executable, module in NODE_MODULES.items():
+        tree = ast.parse((REPO / (module.replace(".", "/") + ".py")).read_text())
+        assert "main" in {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}, module
+    cmake = (REPO / "CMakeLists.txt").read_text()
+    assert "ros2_run.py" in cmake and not any(m in cmake for m in NODE_MODULES.values())
+    assert not any(m in (REPO / "setup.py").read_text() for m in NODE_MODULES.values())
