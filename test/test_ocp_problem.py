@@ -7,7 +7,7 @@ import pytest
 from ctcr_planner.model import load_robot
 from ctcr_planner.ocp import InvalidProblem, OrientationMode, PlanProblem, Weights
 from ctcr_planner.ocp import objectives as obj
-from ctcr_planner.ocp.grid import central_difference, resample_in_time, trapezoid_weights
+from ctcr_planner.ocp.grid import resample_in_time, trapezoid_weights
 from ctcr_planner.ocp.problem import validate_problem
 
 ROBOT = load_robot("config/robots/table1.yaml")
@@ -58,11 +58,9 @@ def test_number_of_intervals_must_be_a_positive_integer(m):
         validate_problem(problem(), ROBOT, m)
 
 
-def test_trapezoid_weights_and_central_differences():
+def test_trapezoid_weights_and_resampling():
     w = trapezoid_weights(4)
     assert w == pytest.approx([0.125, 0.25, 0.25, 0.25, 0.125])
-    Y = np.outer([1.0, -2.0], np.linspace(0, 1, 5))   # y linear in t: v constant = slope
-    assert central_difference(Y, 4) == pytest.approx(np.outer([1.0, -2.0], np.ones(4)))
     assert resample_in_time(np.array([[0, 0, 0], [2.0, 4.0, 6.0]]), 2)[1] == pytest.approx([1, 2, 3])
 
 

@@ -1,4 +1,7 @@
-"""Pseudo-time grid of section 5: nodes t_0..t_m, trapezoid weights, central differences (18)."""
+"""Pseudo-time grid of section 5: nodes t_0..t_m, trapezoid weights, resampling onto the nodes.
+
+The central differences (18) are constraints of the NLP (nlp.py).
+"""
 
 from __future__ import annotations
 
@@ -15,14 +18,6 @@ def trapezoid_weights(intervals: int) -> np.ndarray:
     weights = np.full(intervals + 1, 1.0 / intervals)
     weights[[0, -1]] *= 0.5
     return weights
-
-
-def central_difference(controls, intervals: int):
-    """Rates v_{k+1/2} = (y_{k+1} - y_k) / (t_{k+1} - t_k), eq. (18), for y of shape (2N, m+1).
-
-    Works on numpy arrays and casadi matrices alike; returns shape (2N, m).
-    """
-    return (controls[:, 1:] - controls[:, :-1]) * intervals
 
 
 def resample_in_time(points: np.ndarray, intervals: int) -> np.ndarray:
