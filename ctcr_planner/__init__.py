@@ -1,8 +1,9 @@
 """ctcr_planner: optimal-control motion planning for concentric tube continuum robots.
 
 After Dhanakoti, Maddocks, Weiser, "Navigation of Concentric Tube Continuum Robots using Optimal
-Control", ICINCO 2022. Layers: ``model`` (tubes, kinematics, eqs. 2-7), ``ocp`` (the optimal
-control problem, eqs. 8-18), ``nodes`` (rclpy nodes), ``bag`` (MCAP record and replay).
+Control", ICINCO 2022. Layers, lowest first (test/test_layers.py): ``model`` (tubes, kinematics,
+eqs. 2-7), ``ocp`` (the optimal control problem, eqs. 8-18), ``bag`` (MCAP record and replay),
+``nodes`` (rclpy nodes), ``demo`` (the main job).
 """
 
 import pkgutil
