@@ -35,6 +35,11 @@ def directors(q):
     return d1, d2, d3
 
 
+def param_size(n_tubes: int) -> int:
+    """Length 5 N of the parameter vector p (K11, K33, u_hat per tube)."""
+    return 5 * n_tubes
+
+
 def split_params(p, n_tubes: int):
     """(K11 list, K33 list, u_hat list of 3-vectors) from the parameter vector p."""
     n = n_tubes

@@ -29,6 +29,7 @@ import casadi as ca
 import numpy as np
 
 from . import equations as eq
+from . import stability
 from .robot import Robot
 
 
@@ -42,7 +43,9 @@ class Backbone:
 
     s (n,) [m]; r (n, 3) [m]; q (n, 4) (q4 scalar); alpha, beta (n, N-1) [rad], [N m];
     segment_ends (N+1,) arclengths 0, L_N, L_N + L_{N-1}, ..., l_1; tip pose at s = l_1;
-    X (nx, n_nodes) the shooting nodes (warm start), y the controls.
+    X (nx, n_nodes) the shooting nodes (warm start), y the controls;
+    jacobi_det (n,) det G(s) of the Jacobi criterion (model/stability.py) at the samples, and
+    stability_margin = min_s det G(s): > 0 stable, 0 at a fold (snap), < 0 unstable.
     """
 
     s: np.ndarray
@@ -56,6 +59,13 @@ class Backbone:
     tip_tangent: np.ndarray
     X: np.ndarray
     y: np.ndarray
+    jacobi_det: np.ndarray
+    stability_margin: float
+
+    @property
+    def stable(self) -> bool:
+        """True if the equilibrium is elastically stable (stability_margin > 0)."""
+        return self.stability_margin > 0
 
 
 class KinematicsModel:
@@ -80,6 +90,7 @@ class KinematicsModel:
         self.tol = tol
         self.max_iter = max_iter
         self._intervals = [self._interval_function(k) for k in range(1, n + 1)]
+        self._step_jacobians = [stability.rk4_step_jacobian(n, k) for k in range(1, n + 1)]
 
         X = ca.SX.sym("X", self.nx, self.n_nodes)
         y = ca.SX.sym("y", 2 * n)
@@ -154,6 +165,22 @@ class KinematicsModel:
             "segment_ends": self._segment_ends(y),
         }
 
+    def jacobi_determinant_expressions(self, X, y, p=None):
+        """det G(s) of the Jacobi criterion (model/stability.py) at every backbone sample, as a
+        CasADi row vector (1 x n_samples) of the nodes X and controls y: the discrete Jacobi
+        fields of the model's own RK4 steps, integrated back from G(l_1) = I, dbeta(l_1) = 0.
+        The stability margin is its minimum; rows det G(s_j) >= delta constrain it smoothly."""
+        p = self.params if p is None else p
+        bb = self.backbone_expressions(X, y, p)
+        Z = ca.vertcat(bb["alpha"], bb["beta"])
+        return stability.jacobi_determinants(Z, self._sample_steps(y), self._step_jacobians,
+                                             self.n_tubes, p)
+
+    def _sample_steps(self, y):
+        """(k, h) of every RK4 sub-step from the base to the tip (between consecutive samples)."""
+        steps = self.intervals_per_segment * self.substeps
+        return [(k, L / steps) for k, L in self._intervals_along(y) for _ in range(self.substeps)]
+
     def _segment_ends(self, y):
         """Arclengths 0, L_N, L_N + L_{N-1}, ..., l_1 of the segment boundaries (row vector)."""
         ends = [0]
@@ -209,8 +236,9 @@ class KinematicsModel:
         sweep = ca.Function("fk_sweep", [beta0, y], [nodes])
         self._guess = ca.Function("fk_guess", [y], [self._sweep_expr(y, ca.SX.zeros(nb), p)])
         bb = self.backbone_expressions(X, y, p)
+        bb["jacobi_det"] = self.jacobi_determinant_expressions(X, y, p)
         self._backbone_keys = [("s", 1), ("r", 3), ("q", 4), ("alpha", nb), ("beta", nb),
-                               ("segment_ends", 1), ("tip_tangent", 1)]
+                               ("segment_ends", 1), ("tip_tangent", 1), ("jacobi_det", 1)]
         backbone = ca.Function("fk_backbone", [X, y], [ca.vertcat(*[ca.vec(bb[k])
                                                                    for k, _ in self._backbone_keys])])
         yM, guess = ca.MX.sym("y", 2 * self.n_tubes), ca.MX.sym("beta0", nb)
@@ -245,29 +273,86 @@ class KinematicsModel:
     def solve(self, y, X0=None, beta0=None) -> Backbone:
         """Forward kinematics y -> Backbone by Newton's method (exact AD Jacobian) from
         beta(0) = 0, from beta(0) of the warm start X0 (e.g. a neighbouring solution's X), or from
-        the given ``beta0`` (N-1). Raises KinematicsError on bad input or if Newton does not
-        converge."""
+        the given ``beta0`` (N-1).
+
+        Never an unstable equilibrium when a stable one is found: if Newton lands on one with
+        stability_margin <= 0 (issue 16), or does not converge, the equilibria of
+        :meth:`equilibria` are searched and the stable one nearest the guess (in beta(0)) is
+        returned. An unstable one is returned (its margin says so) only if none of those is
+        stable. A stable solve costs one CasADi call (the margin is part of it). Raises
+        KinematicsError on bad input or if no equilibrium is found."""
         y = self._check_controls(y)
+        guess = self._beta0_guess(X0, beta0)
+        first = self._solve_from(y, guess[:, None])[0]
+        if first is not None and first.stable:
+            return first
+        found = self.equilibria(y)
+        candidates = [b for b in found if b.stable] or ([first] if first is not None else found)
+        if not candidates:
+            raise KinematicsError(
+                f"forward kinematics did not converge for y = {y.tolist()} (from the guess and "
+                f"from {self._n_starts} starts in beta(0), at most {self.max_iter} Newton steps "
+                "each); the configuration may be close to an elastic instability (snapping)")
+        return min(candidates, key=lambda b: np.linalg.norm(self.beta0(b) - guess))
+
+    def equilibria(self, y) -> list[Backbone]:
+        """Every distinct equilibrium at the controls y found by Newton from a grid of beta(0)
+        over the box that holds all of them (stability.beta0_bound), most stable first."""
+        y = self._check_controls(y)
+        n = self.n_tubes
+        if n == 1:
+            return [b for b in self._solve_from(y, np.zeros((0, 1))) if b is not None]
+        bound = stability.beta0_bound(self.robot, np.cumsum(y[:n][::-1])[::-1])
+        axes = [np.linspace(-b, b, self._starts_per_axis) for b in bound]
+        starts = np.array(np.meshgrid(*axes, indexing="ij")).reshape(n - 1, -1)
+        found = []
+        for b in self._solve_from(y, starts):
+            if b is not None and all(np.abs(self.beta0(b) - self.beta0(o)).max()
+                                     > 1e-6 * self.moment_scale for o in found):
+                found.append(b)
+        return sorted(found, key=lambda b: -b.stability_margin)
+
+    def beta0(self, backbone: Backbone) -> np.ndarray:
+        """beta(0) (N-1) [N m] of a solution: its unknown of the shooting problem."""
+        return backbone.X[7 + self.n_tubes - 1:, 0]
+
+    @property
+    def _starts_per_axis(self) -> int:
+        """Grid points per beta_i(0) of :meth:`equilibria` (odd: beta(0) = 0 is one of them)."""
+        return {1: 1, 2: 33, 3: 11}.get(self.n_tubes, 5)
+
+    @property
+    def _n_starts(self) -> int:
+        return self._starts_per_axis ** (self.n_tubes - 1)
+
+    @functools.lru_cache(maxsize=4)
+    def _fk_map(self, m: int) -> ca.Function:
+        """``_fk`` evaluated for m starts in one call."""
+        return self._fk.map(m)
+
+    def _beta0_guess(self, X0, beta0) -> np.ndarray:
+        """beta(0) to start Newton from: ``beta0``, else that of X0, else 0 (checked)."""
         nb = self.n_tubes - 1
         if beta0 is not None:
             beta0 = np.asarray(beta0, dtype=float).ravel()
             if beta0.shape != (nb,) or not np.all(np.isfinite(beta0)):
                 raise KinematicsError(f"beta0 must be {nb} finite numbers, got {beta0.tolist()}")
-        elif X0 is None:
-            beta0 = np.zeros(nb)
-        else:
-            X0 = np.asarray(X0, dtype=float)
-            if X0.shape != (self.nx, self.n_nodes) or not np.all(np.isfinite(X0)):
-                raise KinematicsError(f"X0 must be finite with shape {(self.nx, self.n_nodes)}")
-            beta0 = X0[7 + nb:, 0]
-        out = np.array(self._fk(y, beta0)).ravel()
-        res = out[-1]
-        if not (np.all(np.isfinite(out)) and res <= 1e3 * self.tol):
-            raise KinematicsError(
-                f"forward kinematics did not converge for y = {y.tolist()} (scaled residual "
-                f"{res:.3g} after at most {self.max_iter} Newton steps); the configuration may be "
-                "close to an elastic instability (snapping) or the initial guess too far")
-        return self._make_backbone(out[:-1], y)
+            return beta0
+        if X0 is None:
+            return np.zeros(nb)
+        X0 = np.asarray(X0, dtype=float)
+        if X0.shape != (self.nx, self.n_nodes) or not np.all(np.isfinite(X0)):
+            raise KinematicsError(f"X0 must be finite with shape {(self.nx, self.n_nodes)}")
+        return X0[7 + nb:, 0]
+
+    def _solve_from(self, y, starts) -> list:
+        """Newton from each column of ``starts`` ((N-1) x m) in one CasADi call: the Backbone
+        of each start, or None where Newton did not converge."""
+        m = starts.shape[1]
+        fk = self._fk if m == 1 else self._fk_map(m)
+        out = np.array(fk(np.repeat(y[:, None], m, axis=1), starts)).reshape(-1, m, order="F")
+        return [self._make_backbone(o[:-1], y)
+                if np.all(np.isfinite(o)) and o[-1] <= 1e3 * self.tol else None for o in out.T]
 
     def _make_backbone(self, flat, y) -> Backbone:
         """Split the flat output of ``_fk`` into a Backbone."""
@@ -278,10 +363,12 @@ class KinematicsModel:
             cols = {"segment_ends": self.n_tubes + 1, "tip_tangent": 3}.get(key, self.n_samples)
             parts[key] = flat[i:i + rows * cols].reshape((cols, rows))
             i += rows * cols
+        dets = parts["jacobi_det"].ravel()
         return Backbone(s=parts["s"].ravel(), r=parts["r"], q=parts["q"], alpha=parts["alpha"],
                         beta=parts["beta"], segment_ends=parts["segment_ends"].ravel(),
                         tip_position=X[0:3, -1].copy(), tip_quaternion=X[3:7, -1].copy(),
-                        tip_tangent=parts["tip_tangent"].ravel(), X=X, y=y)
+                        tip_tangent=parts["tip_tangent"].ravel(), X=X, y=y,
+                        jacobi_det=dets, stability_margin=float(dets.min()))
 
     def tip_jacobian(self, y, X=None) -> np.ndarray:
         """d tip_position / d y (3 x 2N) by the implicit function theorem on the residual:
