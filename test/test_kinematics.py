@@ -9,6 +9,7 @@ import pytest
 
 from ctcr_planner.model import (FollowTheLeaderCurve, KinematicsError, KinematicsModel,
                                 load_robot, shared_model)
+from reference_bvp import reference_solve
 
 ROBOTS = Path(__file__).resolve().parents[1] / "config" / "robots"
 Y_PAPER = np.array([0.04, 0.06, 0.05, 0.5, 3.64, 3.84])               # section 6, y(0), SI
@@ -230,13 +231,23 @@ def test_bad_controls_raise(model, y):
 def test_non_convergence_raises(robot, model):
     with pytest.raises(KinematicsError, match="did not converge"):
         KinematicsModel(robot, max_iter=1).solve(Y_PAPER)
-    # section 6's lengths read in metres (notes item 10): 1.5 m, no unique equilibrium
-    with pytest.raises(KinematicsError, match="did not converge"):
-        model.solve([0.4, 0.6, 0.5, 0.5, 3.64, 3.84])
     X0 = model.initial_guess(Y_PAPER)
     X0[0, 0] = np.nan
     with pytest.raises(KinematicsError):
         model.solve(Y_PAPER, X0=X0)
+
+
+def test_many_equilibria_give_the_stable_one(robot, model):
+    """Section 6's lengths read in metres (notes item 10): 1.5 m, Newton from beta(0) = 0 does
+    not converge and there are 13 equilibria, one of them stable (issue 16). solve returns that
+    one; the independent scipy shooting confirms it from there."""
+    y = np.array([0.4, 0.6, 0.5, 0.5, 3.64, 3.84])
+    found = model.equilibria(y)
+    assert len(found) >= 10 and [b.stable for b in found].count(True) == 1
+    b = model.solve(y)
+    assert b.stable and np.abs(b.X - found[0].X).max() < 1e-12
+    ref = reference_solve(robot, y, beta0_guess=model.beta0(b))
+    assert np.abs(ref["beta0"] - model.beta0(b)).max() < 1e-3 * model.moment_scale
 
 
 # ---- derivatives ------------------------------------------------------------------------------

@@ -34,6 +34,9 @@ def test_fk_prints_tip_pose_and_backbone(tmp_path, cli):
         assert np.allclose(o["tip_position"], b.tip_position, atol=1e-12)
         assert np.allclose(o["tip_quaternion"], b.tip_quaternion, atol=1e-12)
         assert np.allclose(o["tip_tangent"], b.tip_tangent, atol=1e-12)
+        assert o["stability_margin"] == pytest.approx(b.stability_margin, abs=1e-12)
+        assert 0 < o["stability_margin"] <= 1
+        assert list(o)[:2] == ["tip_position", "stability_margin"]
         assert np.allclose(o["backbone"]["s"], b.s) and np.allclose(o["backbone"]["r"], b.r)
         assert np.allclose(o["backbone"]["r"][-1], o["tip_position"], atol=1e-15)
 
@@ -50,6 +53,19 @@ def test_fk_output_closed_early_by_the_reader_is_quiet(tmp_path):
     assert proc.wait(timeout=120) == 141 and stderr == ""
 
 
+def test_fk_reports_the_stable_equilibrium_of_the_high_curvature_robot(tmp_path, cli):
+    """Inside its snapping band (relative rotation pi, overlap 0.12 m) the fk verb prints a stable
+    equilibrium with its positive margin, not the straight-opposed one (margin -0.72)."""
+    robot = ROOT / "config" / "robots" / "high_curvature.yaml"
+    proc = cli("fk", configs_file(tmp_path, [{"L": [0.05, 0.12], "theta": [0.0, np.pi]}]),
+               "--robot", str(robot))
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)[0]
+    assert out["stability_margin"] > 0.5
+    assert min(b.stability_margin for b in shared_model(load_robot(robot)).equilibria(
+        [0.05, 0.12, 0.0, np.pi])) < -0.7
+
+
 def test_fk_with_other_robot(tmp_path, cli):
     proc = cli("fk", configs_file(tmp_path, [{"L": [0.05, 0.04], "theta": [0.1, 0.2]}]),
                "--robot", str(ROOT / "config" / "robots" / "two_tubes.yaml"))
@@ -60,7 +76,7 @@ def test_fk_with_other_robot(tmp_path, cli):
 @pytest.mark.parametrize("configs, message", [
     ([{"L": [0.04, 0.06], "theta": [0.5, 3.64, 3.84]}], "needs 3 values"),
     ('[{"L": [0.04, NaN, 0.05], "theta": [0.5, 3.64, 3.84]}]', "non-finite"),
-    ([{"L": [0.4, 0.6, 0.5], "theta": [0.5, 3.64, 3.84]}], "did not converge"),
+    ([{"L": [0.04, -0.06, 0.05], "theta": [0.5, 3.64, 3.84]}], "negative segment lengths"),
     ("not json", "error"),
     ({"L": [0.04, 0.06, 0.05]}, "JSON list"),
 ])

@@ -1,8 +1,10 @@
 """The ``fk`` verb: ``python -m ctcr_planner fk CONFIGS.json [--robot ROBOT.yaml]``.
 
 CONFIGS.json is a JSON list of {"L": [...] (m), "theta": [...] (rad)}. Prints a JSON list with,
-per configuration, tip_position, tip_quaternion (q1..q4, q4 scalar), tip_tangent (d3) and
-backbone {s, r} at the discretisation samples. Errors: message on stderr, exit status 1. A reader
+per configuration, tip_position, stability_margin (min_s det G(s) of the Jacobi criterion, issue
+16: > 0 stable, 1 uncoupled; FK returns a stable equilibrium whenever it finds one),
+tip_quaternion (q1..q4, q4 scalar), tip_tangent (d3) and backbone {s, r} at the discretisation
+samples. Errors: message on stderr, exit status 1. A reader
 that closes the pipe early (``| head -1``) ends the output quietly with exit status 141
 (128 + SIGPIPE, as for a program stopped by SIGPIPE).
 """
@@ -60,6 +62,7 @@ def run_fk(args) -> int:
             except KinematicsError as exc:
                 raise KinematicsError(f"configuration {i}: {exc}") from exc
             out.append({"tip_position": b.tip_position.tolist(),
+                        "stability_margin": b.stability_margin,
                         "tip_quaternion": b.tip_quaternion.tolist(),
                         "tip_tangent": b.tip_tangent.tolist(),
                         "backbone": {"s": b.s.tolist(), "r": b.r.tolist()}})
