@@ -71,6 +71,22 @@ def main():
     print(f"{'':6s} {'casadi [ms]':>12s} {'scipy [ms]':>12s} {'ratio':>8s}")
     for name, tc, ts in (("cold", t_cold, s_cold), ("warm", t_warm, s_warm)):
         print(f"{name:6s} {tc * 1e3:12.3f} {ts * 1e3:12.2f} {ts / tc:8.0f}x")
+    snapping_band()
+
+
+def snapping_band():
+    """The stability search (issue 16): solves of config/robots/high_curvature.yaml at overlap
+    0.12 m, outside its snapping band (stable at once) and inside it (Newton from beta(0) = 0
+    lands on the unstable equilibrium, equilibria() searches). Every solve inside the band needs
+    the search, so this is its cost; a stable solve includes only the margin."""
+    model = KinematicsModel(load_robot(ROOT / "config" / "robots" / "high_curvature.yaml"))
+    outside, inside = ([np.array([0.05, 0.12, 0.0, t]) for t in thetas]
+                       for thetas in (np.linspace(-0.6, 0.6, 10), np.linspace(2.8, 3.5, 10)))
+    t_out = per_call(model.solve, outside, repeat=5)
+    t_in = per_call(model.solve, inside)
+    margins = [model.solve(y).stability_margin for y in inside]
+    print(f"high_curvature: stable solve {t_out * 1e3:.3f} ms; inside the snapping band (search "
+          f"over {model._n_starts} starts) {t_in * 1e3:.1f} ms, returned margins >= {min(margins):.2f}")
 
 
 if __name__ == "__main__":

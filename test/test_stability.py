@@ -79,6 +79,11 @@ def test_jacobian_of_the_torsion_rows_is_compliance_and_hessian_of_the_potential
         expected[:m, nb:nb + m] = B
         expected[nb:nb + m, :m] = C[1:, 1:]
         assert np.abs(A - expected).max() < 1e-12 * max(1.0, np.abs(expected).max()), k
+        # the RK4 step map that the margin uses has this tangent: M = I + h A + O(h^2)
+        h = 1e-7
+        M = np.array(stability.rk4_step_jacobian(n, k)(z, h, robot.params()))
+        assert np.abs((M - np.eye(2 * nb)) / h - expected).max() < 1e-5 * max(
+            1.0, np.abs(expected).max()), k
 
 
 def test_margin_is_one_for_uncoupled_tubes():
@@ -117,6 +122,22 @@ def test_margin_converges_to_the_closed_form_at_order_four(high_curvature):
         errors.append(np.abs(b.jacobi_det - closed).max())
         assert not b.stable
     assert errors[0] < 2e-4 and 12 < errors[0] / errors[1] < 20, errors
+
+
+def test_margin_is_the_minimum_over_every_segment():
+    """High-curvature pair plus a straight tube 3 at the base (S_3, 0.03 m). In S_2 det G is the
+    two-tube closed form cos(sqrt(c) (l_2 - s)), which reaches -1 inside S_2 (sqrt(c) * 0.17 >
+    pi) and rises again towards the base: the margin is that interior minimum, not det G(0)."""
+    robot = Robot((tube(0.01, 15.0, 0.2), tube(0.012, 20.0, 0.2), tube(0.014, 0.0, 0.1)))
+    model = KinematicsModel(robot, substeps=32)
+    c = 390.0
+    y = [0.0, 0.17, 0.03, 0.0, np.pi, 0.7]
+    b = next(b for b in model.equilibria(y) if np.abs(b.alpha[:, 0] - np.pi).max() < 1e-9)
+    in_s2 = (b.s >= 0.03) & (b.s <= 0.2)
+    closed = np.cos(np.sqrt(c) * (0.2 - b.s[in_s2]))
+    assert np.abs(b.jacobi_det[in_s2] - closed).max() < 1e-4
+    assert b.stability_margin == pytest.approx(closed.min(), abs=1e-4)
+    assert b.stability_margin < -0.99 and b.jacobi_det[0] > b.stability_margin + 0.1
 
 
 @pytest.mark.parametrize("robot, y", [
