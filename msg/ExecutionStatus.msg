@@ -3,9 +3,11 @@
 
 uint8 STATE_IDLE=0        # no trajectory; holding the current joint state
 uint8 STATE_EXECUTING=1   # integrating the commanded rates of the current trajectory
-uint8 STATE_SUCCEEDED=2   # the trajectory's last point was reached
+uint8 STATE_SUCCEEDED=2   # the trajectory's last point was reached (every joint within 1e-6 m or rad)
 uint8 STATE_REJECTED=3    # the last trajectory was refused (see message); state unchanged
-uint8 STATE_ABORTED=4     # replaced by a newer trajectory before it finished
+uint8 STATE_ABORTED=4     # not reached (see message): replaced by a newer trajectory before it
+                          # finished, ended away from its last point (a clamp, or it did not
+                          # start at the current state), or its integration left the finite range
 
 # Time of the status; frame_id: the robot base frame.
 std_msgs/Header header

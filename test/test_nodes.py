@@ -590,7 +590,8 @@ def test_sim_rejects_bad_trajectories_and_then_executes_a_good_one(ros):
         assert words in status.message.lower(), status.message
     np.testing.assert_array_equal(sim.joints, start)
 
-    # A good one that drives tube 3 past its maximum length: executed, clamped and reported.
+    # A good one that drives tube 3 past its maximum length: executed, clamped and reported; its
+    # last point (the start) is not reached, so it ends ABORTED, not SUCCEEDED.
     names = joint_names(N_TUBES)
     velocity = [0.0] * len(names)
     velocity[names.index("tube3_extension")] = 0.2     # m/s over 0.5 s: 0.05 -> 0.15 > 0.11 m
@@ -599,7 +600,7 @@ def test_sim_rejects_bad_trajectories_and_then_executes_a_good_one(ros):
         JointTrajectoryPoint(positions=start.tolist(), velocities=velocity,
                              time_from_start=Duration(nanosec=500_000_000))])
     graph.publish("planned_trajectory", good)
-    done = graph.wait_for_state(ExecutionStatus.STATE_SUCCEEDED)
+    done = graph.wait_for_state(ExecutionStatus.STATE_ABORTED)
     assert done.clamped and done.clamped_joints == ["tube3_extension"]
     assert sim.joints[names.index("tube3_extension")] == pytest.approx(0.11)
     assert sim.joints[names.index("tube2_extension")] == start[names.index("tube2_extension")]
