@@ -102,6 +102,10 @@ IK_TIME_SHARE = 0.3
 # (bench/reach.py), and a solve that has not converged by then rarely does within a time limit.
 MAX_REACH_ATTEMPTS = 3
 REACH_ITERATION_LIMIT = 60
+# Reach mode's IPOPT attempts stop this share of the time limit before it, so that the iteration
+# in progress and the straight-line fallback (forward kinematics and verification at every node)
+# end within the limit also on a loaded machine (bench/reach.py: up to 0.19 s over 3 s without).
+FALLBACK_RESERVE = 0.1
 # Warm start from a previous primal-dual point: start close to the central path.
 IPOPT_WARM_START_OPTIONS = {
     "warm_start_init_point": "yes",
@@ -438,7 +442,8 @@ class Planner:
             else:
                 first = start.controls if first is None else first
                 start_point = self._interpolated_start(built, problem, initial, start.controls)
-            result = self._run(built, problem, start_point, callback, budget, REACH_ITERATION_LIMIT)
+            result = self._run(built, problem, start_point, callback, budget, REACH_ITERATION_LIMIT,
+                               FALLBACK_RESERVE * budget.limit)
             if result.status in (PlanStatus.SUCCEEDED, PlanStatus.CANCELLED, PlanStatus.PREEMPTED):
                 if failures:
                     result.message += f"; after {len(failures)} failed start(s): " + "; ".join(failures)
@@ -506,9 +511,10 @@ class Planner:
                               problem, 0.0)
 
     def _run(self, built: _BuiltNlp, problem: PlanProblem, start_point, callback,
-             budget: "_Budget", iteration_limit: int | None = None) -> PlanResult:
+             budget: "_Budget", iteration_limit: int | None = None, reserve: float = 0.0) -> PlanResult:
         """One IPOPT solve from ``start_point``: a SolverState (warm start) or a primal w;
-        ``iteration_limit`` stops it earlier than IPOPT's max_iter (SOLVER_ERROR)."""
+        ``iteration_limit`` stops it earlier than IPOPT's max_iter (SOLVER_ERROR); it stops
+        ``reserve`` seconds before the budget's deadline."""
         ocp = built.ocp
         arguments = self._arguments(built, problem)
         if isinstance(start_point, SolverState):
@@ -516,7 +522,8 @@ class Planner:
             start = {"x0": start_point.w, "lam_x0": start_point.lam_x, "lam_g0": start_point.lam_g}
         else:
             solver, start = built.cold, {"x0": start_point}
-        built.monitor.begin(callback, arguments["lbg"], arguments["ubg"], budget.remaining(),
+        built.monitor.begin(callback, arguments["lbg"], arguments["ubg"],
+                            max(budget.remaining() - reserve, 0.0),
                             iteration_limit)
         tic = time.perf_counter()
         solution = solver(**arguments, **start)
