@@ -8,6 +8,9 @@ uint8 STATUS_INVALID_REQUEST=3    # rejected before solving (see message); no pl
 uint8 STATUS_SOLVER_ERROR=4       # the solver failed or its answer failed verification; no plan
 uint8 STATUS_PREEMPTED=5          # cancelled by a newer request; no plan
 uint8 STATUS_CANCELLED=6          # stopped on the caller's request (or planner shutdown); no plan
+uint8 STATUS_UNSTABLE=7           # converged, but the motion would snap (issue 16): a node or a
+                                  # continuation step between nodes leaves the stable branch or its
+                                  # stability margin falls below delta / 2 (see message); no plan
 
 # request_id of the PlanRequest this answers.
 string request_id
@@ -32,6 +35,11 @@ float64 tip_tangent_error
 # Tip position at t = 1 of the plan [m]; for STATUS_UNREACHABLE in the constraint terminal mode the
 # nearest reachable tip (tip_position_error is then its distance to r_tar). NaN without a plan.
 geometry_msgs/Point final_tip_position
+
+# Elastic stability margin min det G (issue 16; dimensionless: 1 for uncoupled tubes, 0 at a fold,
+# < 0 unstable), the minimum over the plan's nodes and the continuation steps between them; NaN
+# when no converged plan was checked.
+float64 stability_margin
 
 # Solver iterations and wall-clock solve time [s].
 uint32 iterations

@@ -40,8 +40,10 @@ def central_differences(fun, w, h):
 
 @pytest.fixture(scope="module", params=[(VolumeMeasure.FTL_DEVIATION, False),
                                         (VolumeMeasure.SWEPT_AREA, False),
-                                        (VolumeMeasure.FTL_DEVIATION, True)],
-                ids=["ftl_deviation", "swept_area", "ftl_deviation-reach_rows"])
+                                        (VolumeMeasure.FTL_DEVIATION, True),
+                                        (VolumeMeasure.FTL_DEVIATION, False, True)],
+                ids=["ftl_deviation", "swept_area", "ftl_deviation-reach_rows",
+                     "ftl_deviation-stability_rows"])
 def ocp(request):
     return shared_transcription(MODEL, 2, *request.param)
 
@@ -76,3 +78,21 @@ def test_lagrangian_hessian_matches_finite_differences_of_the_gradient(ocp):
     exact = upper + np.triu(upper, 1).T
     fd = central_differences(lagrangian_gradient, w, 1e-6)
     assert np.abs(exact - fd).max() <= 1e-5 * max(1.0, np.abs(exact).max())
+
+
+def test_stability_rows_are_the_jacobi_determinants_and_have_derivatives():
+    """The margin rows (issue 16) of node k are det G(s_j) of its state at the samples of S_3, S_2,
+    and their Jacobian is not trivially zero (the finite-difference tests above then cover them)."""
+    ocp = shared_transcription(MODEL, 2, VolumeMeasure.FTL_DEVIATION, False, True)
+    assert ocp.stability_rows and ocp.rows["stability"].stop - ocp.rows["stability"].start == 8
+    w, p = random_point(ocp, np.random.default_rng(4))
+    g = np.asarray(ocp.derivatives["jac_g"](w, p)[0]).ravel()
+    J = ocp.derivatives["jac_g"](w, p)[1]
+    Y, _, X = ocp.variables.unpack(w)
+    for k in range(ocp.intervals + 1):
+        rows = slice(k * ocp.n_node_rows + ocp.rows["stability"].start,
+                     k * ocp.n_node_rows + ocp.rows["stability"].stop)
+        dets = np.asarray(MODEL.jacobi_determinant_expressions(ca.DM(X[k]), ca.DM(Y[:, k]))).ravel()
+        np.testing.assert_allclose(g[rows], dets[:8], atol=1e-12)
+        assert np.all(dets[8:] == 1.0)   # beyond tube 2: det G = 1, no rows needed
+        assert np.abs(np.asarray(J[rows, :].full())).max() > 1e-3

@@ -212,6 +212,7 @@ def result_message(result: PlanResult, header: Header, n_tubes: int) -> PlanResu
         objective=result.objective, m1=result.M1, j1=result.J1, j2=result.J2, j3=result.J3,
         tip_position_error=result.tip_position_error, tip_tangent_error=result.tip_tangent_error,
         final_tip_position=_point(result.final_tip_position),
+        stability_margin=float(result.stability_margin),
         iterations=result.iterations, solve_time=result.solve_time, n_tubes=n_tubes,
         points=_control_points(result, n_tubes) if result.status in
         (PlanStatus.SUCCEEDED, PlanStatus.UNREACHABLE, PlanStatus.TIME_LIMIT) else [])

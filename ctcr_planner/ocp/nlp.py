@@ -161,7 +161,9 @@ class VariableLayout:
 class TranscribedOcp:
     """The NLP of (17) for one robot model, m intervals and a J2 measure (any FTL reference);
     with ``terminal_constraint`` its node blocks also have the reach rows of CONSTRAINT mode
-    (``node_row_sizes``; a separate NLP, so that penalty-mode solves are those without the rows).
+    (``node_row_sizes``; a separate NLP, so that penalty-mode solves are those without the rows);
+    with ``stability_rows`` (N >= 2) they also have the margin rows det G(s_j) of issue 16 at the
+    samples of the segments with >= 2 tubes (``n_stability_rows``; again a separate NLP).
 
     Attributes: ``nlp`` (dict x, p, f, g), ``derivatives`` (dict of nlpsol options grad_f, jac_g,
     hess_lag), ``variables``, ``parameters``, ``rows`` (slices of g per node block and for the
@@ -170,11 +172,12 @@ class TranscribedOcp:
     """
 
     def __init__(self, model: KinematicsModel, intervals: int, volume_measure: VolumeMeasure,
-                 terminal_constraint: bool = False):
+                 terminal_constraint: bool = False, stability_rows: bool = False):
         self.model = model
         self.intervals = m = intervals
         self.volume_measure = VolumeMeasure(volume_measure)
         self.terminal_constraint = bool(terminal_constraint)
+        self.stability_rows = bool(stability_rows) and model.n_tubes >= 2
         n = model.n_tubes
         self.variables = V_ = VariableLayout(2 * n, model.nx, model.n_nodes, m)
         self.parameters = ParameterLayout(m, n)
@@ -234,7 +237,16 @@ class TranscribedOcp:
         rows = [("residual", model.nx * model.n_nodes), ("lengths", model.n_tubes), ("cone", 1)]
         if self.terminal_constraint:
             rows += [("terminal_position", 1), ("terminal_tangent", 1), ("terminal_quaternion", 1)]
+        if self.stability_rows:
+            rows += [("stability", self.n_stability_rows)]
         return rows
+
+    @property
+    def n_stability_rows(self) -> int:
+        """Backbone samples of the segments S_N..S_2 (>= 2 tubes), base first: det G(s_j) there.
+        Beyond the end of tube 2 only tube 1 is present and det G = 1 identically (no rows)."""
+        model = self.model
+        return (model.n_tubes - 1) * model.intervals_per_segment * model.substeps
 
     # ---- stage functions (SX) --------------------------------------------------------------------
 
@@ -271,6 +283,11 @@ class TranscribedOcp:
         if self.terminal_constraint:
             g += [obj.position_penalty(tip_r, G["target_position"], unit),
                   *obj.orientation_cosines(tip_q, tip_d3, G["target_tangent"], G["target_quaternion"])]
+        if self.stability_rows:
+            # Issue 16: det G(s_j) of the Jacobi criterion (model/stability.py) at the samples of
+            # S_N..S_2, bound >= delta at t_1..t_m (Planner._bounds); exact derivatives by AD.
+            dets = model.jacobi_determinant_expressions(X, y, model.params)
+            g.append(ca.vec(dets[:, :self.n_stability_rows]))
         g = ca.vertcat(*g)
         outputs = ca.cse([f, g, M1, J1, J2, tip_r, tip_d3])
         return ca.Function("ocp_node", [z, p_node, node_weight, p_global], outputs)
@@ -366,7 +383,8 @@ class TranscribedOcp:
 
 
 def shared_transcription(model: KinematicsModel, intervals: int, volume_measure: VolumeMeasure,
-                         terminal_constraint: bool = False) -> TranscribedOcp:
+                         terminal_constraint: bool = False,
+                         stability_rows: bool = False) -> TranscribedOcp:
     """The process's one :class:`TranscribedOcp` of ``model`` (by identity: take it from
     ``shared_model``), m = ``intervals``, the J2 measure and the terminal rows, built on first
     use; at most 4 are kept (each holds tens of MB of CasADi Functions), least recently used
@@ -377,11 +395,11 @@ def shared_transcription(model: KinematicsModel, intervals: int, volume_measure:
     allows from several threads at once (see ``shared_model``).
     """
     return _cached_transcription(model, int(intervals), VolumeMeasure(volume_measure),
-                                 bool(terminal_constraint))
+                                 bool(terminal_constraint), bool(stability_rows))
 
 
 @functools.lru_cache(maxsize=4)
 def _cached_transcription(model: KinematicsModel, intervals: int, volume_measure: VolumeMeasure,
-                          terminal_constraint: bool) -> TranscribedOcp:
+                          terminal_constraint: bool, stability_rows: bool = False) -> TranscribedOcp:
     """The cache behind :func:`shared_transcription`, keyed by normalised arguments."""
-    return TranscribedOcp(model, intervals, volume_measure, terminal_constraint)
+    return TranscribedOcp(model, intervals, volume_measure, terminal_constraint, stability_rows)

@@ -46,6 +46,27 @@ then the verified straight-line motion to the first solution is the plan. A targ
 reaches (searched within IK_TIME_SHARE of the time limit) is UNREACHABLE, planned to the nearest
 reachable pose. The time limit covers the whole request.
 
+Stability (issue 16; ``PlanProblem.stability_guard``, on by default): three parts.
+
+* Margin rows det G(s_j) >= delta (``PlanProblem.stability_margin``) at t_1..t_m and every backbone
+  sample of the segments with >= 2 tubes, SX rows of the node function with exact derivatives, in
+  an NLP variant of their own (``TranscribedOcp(stability_rows=True)``). They are left out (the
+  paper's NLP) for robots that cannot snap within their length limits (:func:`can_snap`): one
+  tube, or two tubes with c l_2,max^2 <= pi^2/4 (Gilbert et al. 2016: two tubes of constant planar
+  precurvature have several equilibria iff the overlap exceeds the critical length where
+  cos(sqrt(c) L) = 0 on the straight-opposed branch). For N >= 3 there is no such closed form, so
+  the rows are always used.
+* Node 0 pinned: its BVP state X_0 is fixed by its bounds to the robot's actual equilibrium at y(0)
+  (forward kinematics from ``PlanProblem.initial_beta0`` if given, else the stable branch).
+* Continuation check (:meth:`Planner._continuation_check`): after verification the interpolated
+  controls are followed with ``continuation_substeps`` warm-started forward-kinematics steps per
+  interval; each must converge, keep margin >= delta / 2 and arrive at the next node's state
+  (within ``continuation_tolerance``). The NLP nodes' own margins (from the NLP states, so an
+  unstable node state is seen even where the FK would switch branches) must be >= delta / 2 too.
+  Failing that, the result is UNSTABLE. Without the guard the check still runs with threshold 0
+  (a plan that leaves the stable branch is never SUCCEEDED). ``PlanResult.stability_margin``
+  is the minimum over the nodes and steps.
+
 Reference: a request with the FTL deviation (13), lambda2 > 0 and no y_FTL gets the
 follow-the-leader configuration that reaches the target position, nearest y(0); without one (an
 orientation target, or none found), the nearest FTL configuration of the first IK solution
@@ -121,6 +142,8 @@ class PlannerOptions:
     BVP solution on the Table 1 robot at half the per-node work of the model's default (8 steps).
     max_iterations, max_wall_time: IPOPT limits; time_limit: default per-request wall-clock limit.
     verification_tolerance [m]: allowed backbone mismatch between the NLP and forward kinematics.
+    continuation_substeps, continuation_tolerance [m]: forward-kinematics steps per interval of the
+    stability continuation check and the allowed backbone mismatch where it arrives at a node.
     ipopt: extra IPOPT options overriding :data:`IPOPT_OPTIONS`.
     """
 
@@ -130,6 +153,8 @@ class PlannerOptions:
     max_wall_time: float = 600.0
     time_limit: float = 60.0
     verification_tolerance: float = 1e-7
+    continuation_substeps: int = 5
+    continuation_tolerance: float = 1e-6
     ipopt: dict = field(default_factory=dict)
 
 
@@ -230,6 +255,9 @@ class Planner:
         Xs, ys = ca.SX.sym("X", self.model.nx, self.model.n_nodes), ca.SX.sym("y", 2 * robot.n_tubes)
         self._backbone_positions = ca.Function(
             "backbone_positions", [Xs, ys], [self.model.backbone_expressions(Xs, ys)["r"]])
+        self._jacobi_dets = ca.Function(
+            "jacobi_dets", [Xs, ys], [self.model.jacobi_determinant_expressions(Xs, ys)])
+        self.can_snap = can_snap(robot)
 
     # ---- public ----------------------------------------------------------------------------------
 
@@ -289,13 +317,19 @@ class Planner:
         starts."""
         measure = VolumeMeasure(problem.volume_measure)
         terminal = TerminalMode(problem.terminal_mode)
-        if (measure, terminal) not in self._built:
+        rows = self._margin_rows(problem)
+        if (measure, terminal, rows) not in self._built:
             transcribe = shared_transcription if self.share_builds else TranscribedOcp
-            ocp = transcribe(self.model, self.intervals, measure, terminal == TerminalMode.CONSTRAINT)
-            self._built[measure, terminal] = _BuiltNlp(ocp, self.options,
-                                                       (self.intervals, measure, terminal))
+            ocp = transcribe(self.model, self.intervals, measure, terminal == TerminalMode.CONSTRAINT,
+                             rows)
+            self._built[measure, terminal, rows] = _BuiltNlp(
+                ocp, self.options, (self.intervals, measure, terminal, rows))
             self.build_count += 1
-        return self._built[measure, terminal]
+        return self._built[measure, terminal, rows]
+
+    def _margin_rows(self, problem: PlanProblem) -> bool:
+        """The NLP has the margin rows: guard on and a robot that can snap (module docstring)."""
+        return bool(problem.stability_guard) and self.can_snap
 
     def nlp_arguments(self, problem: PlanProblem) -> dict:
         """Numeric arguments p, lbx, ubx, lbg, ubg of ``built_nlp(problem)`` for a request, as a
@@ -318,7 +352,8 @@ class Planner:
 
     def _initial_backbone(self, problem: PlanProblem):
         try:
-            initial = self.model.solve(problem.initial_controls)
+            initial = (self.model.solve(problem.initial_controls) if problem.initial_beta0 is None
+                       else self.model.solve(problem.initial_controls, beta0=problem.initial_beta0))
         except KinematicsError as exc:
             raise InvalidProblem(f"initial_controls: no equilibrium found ({exc})") from exc
         if problem.cone_half_angle > 0:
@@ -383,6 +418,10 @@ class Planner:
         for k in range(1, m + 1):
             lbx[V.controls_index(k).start:V.controls_index(k).start + n] = 0.0
         lbx[V.controls_index(0)] = ubx[V.controls_index(0)] = problem.initial_controls
+        if problem.stability_guard:
+            # Node 0 on the robot's actual branch (issue 16): controls alone do not say which.
+            states = slice(V.controls_index(0).stop, V.nz)
+            lbx[states] = ubx[states] = np.ravel(self._initial_backbone(problem).X, order="F")
         node_lb, node_ub = np.zeros(ocp.n_node_rows), np.zeros(ocp.n_node_rows)
         node_lb[ocp.rows["lengths"]], node_ub[ocp.rows["lengths"]] = -np.inf, ocp.max_tube_lengths
         node_lb[ocp.rows["cone"]] = (np.cos(problem.cone_half_angle) if problem.cone_half_angle > 0
@@ -392,6 +431,9 @@ class Planner:
             reach_rows = slice(ocp.rows["terminal_position"].start,
                                ocp.rows["terminal_quaternion"].stop)
             node_lb[reach_rows], node_ub[reach_rows] = -np.inf, np.inf
+        if ocp.stability_rows:
+            node_lb[ocp.rows["stability"]] = problem.stability_margin
+            node_ub[ocp.rows["stability"]] = np.inf
         first_lb, first_ub = node_lb.copy(), node_ub.copy()
         first_lb[ocp.rows["residual"].stop:], first_ub[ocp.rows["residual"].stop:] = -np.inf, np.inf
         last_lb, last_ub = node_lb.copy(), node_ub.copy()
@@ -568,10 +610,27 @@ class Planner:
         if return_status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
             result.status, result.message = PlanStatus.SOLVER_ERROR, f"IPOPT: {return_status}"
             return result
+        threshold = problem.stability_margin / 2 if problem.stability_guard else 0.0
+        margins = [float(np.min(np.asarray(self._jacobi_dets(Xk, y)))) for y, Xk in zip(result.controls, states)]
+        result.stability_margin = min(margins)
+        low = [k for k in range(1, len(margins)) if not margins[k] >= threshold]
+        if low:
+            k = low[0]
+            result.status = PlanStatus.UNSTABLE
+            result.message = (f"unstable plan: the NLP state at t_{k} = {result.times[k]:.3f} has "
+                              f"stability margin {margins[k]:.4g} < {threshold:g} "
+                              f"({len(low)} node(s); IPOPT: {return_status})")
+            return result
         try:
             result.backbones = self._verified_backbones(result, states)
         except KinematicsError as exc:
             result.status, result.message = PlanStatus.SOLVER_ERROR, f"verification failed: {exc}"
+            return result
+        failure, step_margin = self._continuation_check(result, threshold)
+        result.stability_margin = min(result.stability_margin, step_margin)
+        if failure:
+            result.status = PlanStatus.UNSTABLE
+            result.message = f"unstable plan: {failure} (IPOPT: {return_status})"
             return result
         miss = _terminal_miss(problem, result)
         if miss:
@@ -581,6 +640,32 @@ class Planner:
         else:
             result.status, result.message = PlanStatus.SUCCEEDED, f"IPOPT: {return_status}"
         return result
+
+    def _continuation_check(self, result: PlanResult, threshold: float) -> tuple[str, float]:
+        """Follow the piecewise-linear controls between the nodes with warm-started forward
+        kinematics, ``continuation_substeps`` steps per interval (module docstring, Stability).
+        Returns (why it fails or '', the minimum margin of the steps)."""
+        steps, lowest = self.options.continuation_substeps, np.inf
+        Y, backbones = result.controls, result.backbones
+        for k in range(len(Y) - 1):
+            X = backbones[k].X
+            for j in range(1, steps + 1):
+                y = Y[k] + (j / steps) * (Y[k + 1] - Y[k])
+                where = f"t = {result.times[k] + (j / steps) * (result.times[k + 1] - result.times[k]):.3f}"
+                try:
+                    backbone = self.model.solve(y, X0=X)
+                except KinematicsError as exc:
+                    return f"continuation step at {where} did not converge ({exc})", lowest
+                lowest = min(lowest, backbone.stability_margin)
+                if not backbone.stability_margin >= threshold:
+                    return (f"continuation step at {where} has stability margin "
+                            f"{backbone.stability_margin:.4g} < {threshold:g}"), lowest
+                X = backbone.X
+            jump = float(np.abs(backbone.r - backbones[k + 1].r).max())
+            if not jump <= self.options.continuation_tolerance:
+                return (f"the continuation from t_{k} arrives {jump:.3g} m from the NLP state at "
+                        f"t_{k + 1} (another branch: the robot would snap)"), lowest
+        return "", lowest
 
     def _verified_backbones(self, result: PlanResult, states: list) -> list:
         """Forward kinematics at every node from the NLP state; raises KinematicsError on mismatch."""
@@ -595,6 +680,22 @@ class Planner:
                     f"forward-kinematics equilibrium (tolerance {self.options.verification_tolerance:g} m)")
             backbones.append(backbone)
         return backbones
+
+
+def can_snap(robot: Robot) -> bool:
+    """False only where the closed form proves a single (stable) equilibrium for every control
+    within the length limits: one tube, or two tubes with c l_2,max^2 <= pi^2/4, c = kappa_1
+    kappa_2 K11_1 K11_2 / (K11_1 + K11_2) (1/K33_1 + 1/K33_2) (model/stability.py, issue 16; exposed
+    overlap l_2 = L_2 <= max_length_2). N >= 3: True (no closed form)."""
+    n = robot.n_tubes
+    if n == 1:
+        return False
+    if n >= 3:
+        return True
+    t1, t2 = robot.tubes
+    kappa = [float(np.hypot(*t.precurvature[:2])) for t in (t1, t2)]
+    c = (kappa[0] * kappa[1] * t1.K11 * t2.K11 / (t1.K11 + t2.K11) * (1 / t1.K33 + 1 / t2.K33))
+    return bool(c * robot.max_lengths[1] ** 2 > np.pi ** 2 / 4)
 
 
 class _Terminals:

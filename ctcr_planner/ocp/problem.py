@@ -23,6 +23,7 @@ from .grid import resample_directions
 UNIT_VECTOR_TOLERANCE = 1e-6
 PAPER_DISTANCE_SMOOTHING = 1e-4       # PlanProblem.distance_smoothing: section 6.1 as published
 NAVIGATION_DISTANCE_SMOOTHING = 1e-2  # planner_node's default: robust from any start
+DEFAULT_STABILITY_MARGIN = 0.05       # PlanProblem.stability_margin delta (bench/stability.py)
 
 
 class InvalidProblem(ValueError):
@@ -93,6 +94,13 @@ class PlanProblem:
         every configuration; from starts far from the reference that stiffness makes IPOPT
         oscillate: 10 % of random reach requests need a fallback with 1e-4, 1 % with 1e-2
         (bench/reach.py), so planner_node uses NAVIGATION_DISTANCE_SMOOTHING = 1e-2.
+    stability_guard / stability_margin: the elastic-stability guard of issue 16 (``Planner``
+        docstring, Stability): rows det G(s_j) >= stability_margin (delta, in (0, 1), dimensionless)
+        at every node t_1..t_m, node 0 pinned to the robot's actual equilibrium, and the post-solve
+        continuation check with margin >= delta / 2. Off: the paper's NLP, unchanged.
+    initial_beta0: beta(0) (N-1 twist moments [N m]) of the robot's actual equilibrium at y(0),
+        to pick its branch where several exist (e.g. the sim's state); None: the stable
+        equilibrium the forward kinematics finds from beta(0) = 0.
     """
 
     initial_controls: np.ndarray
@@ -112,6 +120,9 @@ class PlanProblem:
     terminal_mode: TerminalMode = TerminalMode.PENALTY
     orientation_tolerance: float = float(np.radians(1.0))
     distance_smoothing: float = PAPER_DISTANCE_SMOOTHING
+    stability_guard: bool = True
+    stability_margin: float = DEFAULT_STABILITY_MARGIN
+    initial_beta0: np.ndarray | None = None
     request_id: str = ""
 
 
@@ -210,7 +221,14 @@ def validate_problem(problem: PlanProblem, robot, intervals: int) -> PlanProblem
         terminal_mode=_enum("terminal_mode", TerminalMode, problem.terminal_mode),
         orientation_tolerance=orientation_tolerance,
         distance_smoothing=_scalar("distance_smoothing", problem.distance_smoothing, positive=True),
+        stability_guard=bool(problem.stability_guard),
+        stability_margin=_scalar("stability_margin", problem.stability_margin, positive=True),
         request_id=str(problem.request_id))
+    if checked["stability_margin"] >= 1:
+        raise InvalidProblem(f"stability_margin must be < 1 (det G = 1 for uncoupled tubes), "
+                             f"got {checked['stability_margin']}")
+    if problem.initial_beta0 is not None:
+        checked["initial_beta0"] = _vector("initial_beta0", problem.initial_beta0, robot.n_tubes - 1)
     if mode == OrientationMode.TANGENT:
         checked["target_tangent"] = _required_unit("target_tangent", problem.target_tangent, 3)
     if mode == OrientationMode.FULL:

@@ -14,7 +14,7 @@ import numpy as np
 
 
 class PlanStatus(enum.IntEnum):
-    """Values 0..5 as in PlanResult.msg; CANCELLED is a stop requested for another reason."""
+    """Values as in PlanResult.msg; CANCELLED is a stop requested for another reason."""
 
     SUCCEEDED = 0         # converged and verified; the tip reaches the target within tolerance
     UNREACHABLE = 1       # converged and verified, but the tip ends outside the tolerance: best reachable
@@ -23,6 +23,7 @@ class PlanStatus(enum.IntEnum):
     SOLVER_ERROR = 4      # IPOPT failed, or its answer failed the forward-kinematics verification
     PREEMPTED = 5         # stopped by the callback because a newer request replaces this one
     CANCELLED = 6         # stopped by the callback on a cancel request
+    UNSTABLE = 7          # converged, but the motion leaves the stable branch or its margin (issue 16)
 
     @property
     def has_plan(self) -> bool:
@@ -60,7 +61,9 @@ class PlanResult:
     FTL deviation without a reference, J1 is 0 without a path); tip_position_error [m] and
     tip_tangent_error [rad] at t = 1 (the latter 0 when no tangent is targeted); final_tip_position
     [m] the tip at t = 1 (for UNREACHABLE in reach mode the nearest reachable tip);
-    reference_controls the y_FTL of (13) the objective used (given, or derived by the planner).
+    reference_controls the y_FTL of (13) the objective used (given, or derived by the planner);
+    stability_margin the minimum of det G (issue 16) over the NLP's nodes and the continuation
+    steps between them (NaN when not checked: no converged plan).
     """
 
     status: PlanStatus
@@ -82,6 +85,7 @@ class PlanResult:
     length_unit: float = 1.0
     final_tip_position: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     reference_controls: np.ndarray | None = None
+    stability_margin: float = float("nan")
     solver_state: SolverState | None = field(default=None, repr=False)
 
     def rates_at_nodes(self) -> np.ndarray:
@@ -99,7 +103,7 @@ class PlanResult:
             "objective": self.objective, "M1": self.M1, "J1": self.J1, "J2": self.J2, "J3": self.J3,
             "tip_position_error": self.tip_position_error,
             "tip_tangent_error_deg": float(np.degrees(self.tip_tangent_error)),
-            "iterations": self.iterations, "solve_time_s": self.solve_time,
+            "stability_margin": self.stability_margin, "iterations": self.iterations, "solve_time_s": self.solve_time,
             "length_unit": self.length_unit, "t": self.times.tolist(),
             "y": self.controls.tolist(), "v": self.rates.tolist(),
         }
