@@ -21,14 +21,14 @@ def planner():
     return Planner(ROBOT, intervals=10)
 
 
-def turning_request(planner, overlap, turn, guard):
+def turning_request(planner, overlap, turn, guard, delta=DELTA):
     """Turn tube 2 from a relative rotation pi - turn towards the tip of pi + turn (the snapping
     band is around pi for overlaps > 0.0795 m), at a fixed tube 1 extension of 0.05 m."""
     y0 = np.array([0.05, overlap, 0.0, np.pi - turn])
     target = planner.model.solve(np.array([0.05, overlap, 0.0, np.pi + turn])).tip_position
     return PlanProblem(initial_controls=y0, target_position=target,
                        weights=Weights(lambda0=100.0, lambda3=1.0), length_unit=0.1,
-                       position_tolerance=2e-3, stability_guard=guard, stability_margin=DELTA)
+                       position_tolerance=2e-3, stability_guard=guard, stability_margin=delta)
 
 
 def followed_margins(planner, result, steps=8):
@@ -46,15 +46,19 @@ def followed_margins(planner, result, steps=8):
     return np.array(margins), max(jumps)
 
 
-def test_unguarded_plan_passes_an_unstable_state_the_guarded_one_does_not(planner):
+@pytest.mark.parametrize("delta", [DELTA, 0.3])   # 0.3: above the start's margin 0.153, binding
+def test_unguarded_plan_passes_an_unstable_state_the_guarded_one_does_not(planner, delta):
     unguarded = planner.solve(turning_request(planner, 0.12, 0.7, guard=False))
     assert unguarded.status == PlanStatus.UNSTABLE, unguarded.message
     assert unguarded.stability_margin < 0 and "margin" in unguarded.message
-    guarded = planner.solve(turning_request(planner, 0.12, 0.7, guard=True))
+    guarded = planner.solve(turning_request(planner, 0.12, 0.7, guard=True, delta=delta))
     assert guarded.status.has_plan, guarded.message
-    assert guarded.stability_margin >= DELTA * (1 - 1e-6)
     margins, jump = followed_margins(planner, guarded)
-    assert margins.min() >= DELTA * (1 - 1e-6) and jump <= 1e-6
+    assert jump <= 1e-6
+    nodes = np.array([b.stability_margin for b in guarded.backbones])
+    assert nodes[0] >= 0.15 and nodes[1:].min() >= delta * (1 - 1e-6)   # node 0 is given
+    assert margins.min() >= min(delta / 2, nodes[0]) * (1 - 1e-6)     # every continuation step
+    assert guarded.stability_margin >= min(delta / 2, nodes[0]) * (1 - 1e-6)
     # node 0 is the robot's stable equilibrium at y(0), pinned in the NLP
     start = planner.model.solve(guarded.controls[0])
     np.testing.assert_allclose(guarded.backbones[0].r, start.r, atol=1e-9)
