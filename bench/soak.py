@@ -21,10 +21,8 @@ from __future__ import annotations
 import argparse
 import collections
 import os
-import signal
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -34,19 +32,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np  # noqa: E402
 import rclpy  # noqa: E402
 from ament_index_python.packages import get_package_share_directory  # noqa: E402
-from domain_coordinator import domain_id as reserve_domain_id  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 
-from ctcr_planner.demo import localhost_discovery  # noqa: E402
 from ctcr_planner.model import load_robot, shared_model  # noqa: E402
 from ctcr_planner.model.robot import sample_configurations  # noqa: E402
 from ctcr_planner.msg import PlanRequest, PlanResult  # noqa: E402
 from ctcr_planner.nodes.common import resolve_robot_file  # noqa: E402
 from ctcr_planner.nodes.sim_node import PAPER_INITIAL_CONTROLS  # noqa: E402
 from ctcr_planner.nodes.topics import QOS  # noqa: E402
-from ctcr_planner.ros2_run import PACKAGE, ros2_run_executable  # noqa: E402
+from ctcr_planner.ros2_run import PACKAGE  # noqa: E402
 from machine import machine_line  # noqa: E402
+from planner_process import planner_on_private_domain  # noqa: E402
 
 # Every result: the user keeps them all (the planner's writer is latched, depth 10).
 ALL_RESULTS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
@@ -99,14 +96,6 @@ class User:
         while not condition() and time.monotonic() < deadline:
             self.executor.spin_once(timeout_sec=0.005)
         return condition()
-
-
-def start_planner(env: dict, log: Path, intervals: int) -> subprocess.Popen:
-    params = Path(get_package_share_directory(PACKAGE)) / "config" / "planner.yaml"
-    return subprocess.Popen([str(ros2_run_executable(PACKAGE, "planner_node")), "--ros-args",
-                             "--params-file", str(params), "-p", f"intervals:={intervals}"],
-                            env=env, stdout=log.open("w"), stderr=subprocess.STDOUT,
-                            start_new_session=True)
 
 
 def soak(user: User, planner: subprocess.Popen, args) -> int:
@@ -163,27 +152,13 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     print(machine_line(), flush=True)
-    with reserve_domain_id() as domain, tempfile.TemporaryDirectory() as tmp:
-        env = localhost_discovery(dict(os.environ))
-        env["ROS_DOMAIN_ID"] = str(domain)
-        os.environ.update(env)
-        planner = start_planner(env, Path(tmp) / "planner.log", args.intervals)
-        context = rclpy.Context()
-        rclpy.init(context=context, args=[], domain_id=domain)
-        try:
-            user = User(context)
-            if not user.spin_until(lambda: user.publisher.get_subscription_count() > 0, 60.0):
-                raise RuntimeError("planner_node did not come up")
-            return soak(user, planner, args)
-        finally:
-            if planner.poll() is None:
-                os.killpg(planner.pid, signal.SIGINT)
-                try:
-                    planner.wait(10)
-                except subprocess.TimeoutExpired:
-                    os.killpg(planner.pid, signal.SIGKILL)
-                    planner.wait()
-            context.try_shutdown()
+    params = Path(get_package_share_directory(PACKAGE)) / "config" / "planner.yaml"
+    with planner_on_private_domain("--params-file", str(params),
+                                   "-p", f"intervals:={args.intervals}") as (planner, context, _):
+        user = User(context)
+        if not user.spin_until(lambda: user.publisher.get_subscription_count() > 0, 60.0):
+            raise RuntimeError("planner_node did not come up")
+        return soak(user, planner, args)
 
 
 if __name__ == "__main__":

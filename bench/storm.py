@@ -23,48 +23,33 @@ from __future__ import annotations
 import argparse
 import collections
 import os
-import platform
 import signal
 import statistics
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import rclpy  # noqa: E402
-from domain_coordinator import domain_id as reserve_domain_id  # noqa: E402
 from rcl_interfaces.srv import GetParameters  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 
-from ctcr_planner.demo import localhost_discovery  # noqa: E402
 from ctcr_planner.msg import PlanRequest, PlanResult  # noqa: E402
 from ctcr_planner.nodes.sim_node import PAPER_INITIAL_CONTROLS  # noqa: E402
 from ctcr_planner.nodes.topics import COMPUTE_PLAN_SERVICE, QOS  # noqa: E402
-from ctcr_planner.ros2_run import PACKAGE, ros2_run_executable  # noqa: E402
 from ctcr_planner.srv import ComputePlan  # noqa: E402
+from machine import machine_line  # noqa: E402
+from planner_process import planner_on_private_domain  # noqa: E402
 
 # Every result, also of a burst: the user side keeps them all (the planner's writer is latched).
 ALL_RESULTS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 DEEP_SERVICE = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
 WAIT = 60.0       # s, default upper bound of a wait (reached only when something is lost)
-
-
-def machine_line() -> str:
-    """CPU model and core count of this machine (from /proc/cpuinfo and os.cpu_count())."""
-    model = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"CPU: {model}, {os.cpu_count()} cores (os.cpu_count())"
 
 
 def request_6_1(request_id: str, **fields) -> PlanRequest:
@@ -219,12 +204,6 @@ def sigint_mid_solve(user: User, planner: subprocess.Popen, seconds: float) -> N
           f"{response}; planner exit status {planner.wait(30)}")
 
 
-def start_planner(env: dict, log: Path) -> subprocess.Popen:
-    return subprocess.Popen([str(ros2_run_executable(PACKAGE, "planner_node")), "--ros-args",
-                             "-p", "intervals:=10"], env=env, stdout=log.open("w"),
-                            stderr=subprocess.STDOUT, start_new_session=True)
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--burst", type=int, default=200, help="topic requests in the burst")
@@ -234,29 +213,16 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=3, help="plans each way, service vs topic")
     args = parser.parse_args()
     print(machine_line(), flush=True)
-    with reserve_domain_id() as domain, tempfile.TemporaryDirectory() as tmp:
-        env = localhost_discovery(dict(os.environ))
-        env["ROS_DOMAIN_ID"] = str(domain)
-        os.environ.update(env)
-        log = Path(tmp) / "planner.log"
-        planner = start_planner(env, log)
-        context = rclpy.Context()
-        rclpy.init(context=context, args=[], domain_id=domain)
-        try:
-            user = User(context, args.clients)
-            user.wait_for_planner()
-            user.publish(request_6_1("warm-up"))
-            user.result("warm-up")
-            burst(user, args.burst)
-            service_storm(user, args.calls)
-            probes_during_a_long_solve(user, args.long)
-            service_against_topic(user, args.repeats)
-            sigint_mid_solve(user, planner, args.long)
-        finally:
-            if planner.poll() is None:
-                os.killpg(planner.pid, signal.SIGKILL)
-                planner.wait()
-            context.try_shutdown()
+    with planner_on_private_domain("-p", "intervals:=10") as (planner, context, _):
+        user = User(context, args.clients)
+        user.wait_for_planner()
+        user.publish(request_6_1("warm-up"))
+        user.result("warm-up")
+        burst(user, args.burst)
+        service_storm(user, args.calls)
+        probes_during_a_long_solve(user, args.long)
+        service_against_topic(user, args.repeats)
+        sigint_mid_solve(user, planner, args.long)
     return 0
 
 
