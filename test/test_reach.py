@@ -182,3 +182,13 @@ def test_targets_in_a_row_through_ros_are_reached_by_plan_and_by_the_sim(ros):
             np.testing.assert_allclose(start, previous_end, atol=1e-6)
         previous_end = np.concatenate([result.points[-1].segment_lengths,
                                        result.points[-1].rotations])
+
+
+def test_succeeded_is_never_reported_outside_the_tolerance(planner):
+    """Penalty mode with lambda0 = 0 (no pull towards the target): the verified plan ends where
+    J2 and J3 leave it, off the target, so it is UNREACHABLE whatever the weights (issue 19)."""
+    problem = reach_problem(PAPER_START, TARGETS[3], terminal_mode=TerminalMode.PENALTY,
+                            weights=Weights(0, 0, 50, 5))
+    result = planner.solve(problem)
+    assert result.status == PlanStatus.UNREACHABLE, result.message
+    assert result.tip_position_error > TOLERANCE and "target not reached" in result.message
