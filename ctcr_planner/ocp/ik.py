@@ -81,9 +81,9 @@ def nearest_equivalent(angles, reference) -> np.ndarray:
 class InverseKinematics:
     """Multi-start IK on ``model`` (take the planner's, so that both see the same tip).
 
-    ``solve(start, target_position, ...) -> list[IkSolution]``: the distinct solutions that reach
-    the target, nearest to ``start`` first, or, if none does, the single nearest reachable pose.
-    Not re-entrant (one IPOPT instance); ``Planner`` keeps one per planner.
+    ``search(start, target_position, ...) -> IkSearch``: the lazy multi-start search
+    (``Planner.inverse_kinematics`` lists its solutions). Not re-entrant (one IPOPT instance);
+    ``Planner`` keeps one per planner.
     """
 
     def __init__(self, model: KinematicsModel):
@@ -131,16 +131,6 @@ class InverseKinematics:
                          float(position_tolerance), float(orientation_tolerance))
         return IkSearch(self, np.asarray(start, float), target, float(length_unit), deadline,
                         follow_the_leader)
-
-    def solve(self, *args, max_solutions: int = 3, **kwargs) -> list[IkSolution]:
-        """Up to ``max_solutions`` distinct solutions that reach the target, nearest y(0) first,
-        or, if no start reaches it, the single nearest reachable pose ([] if every start failed).
-        Arguments as :meth:`search`."""
-        found = self.search(*args, **kwargs)
-        reaching = list(itertools.islice(found, max_solutions))
-        if reaching:
-            return sorted(reaching, key=lambda solution: solution.distance)
-        return [found.nearest] if found.nearest is not None else []
 
     # ---- steps -----------------------------------------------------------------------------------
 
