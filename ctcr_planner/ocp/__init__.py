@@ -18,7 +18,9 @@ Example files (``config/examples/*.yaml``) are read by :func:`load_example`, whi
 lengths (given in the file's ``length_unit``) to SI. Modules: ``problem`` (request, validation),
 ``grid`` (time grid, (18)), ``objectives`` ((10)-(16) as CasADi expressions), ``nlp``
 (transcription and exact derivatives), ``planner`` (IPOPT, warm start, callback, verification),
-``result``, ``examples`` (YAML), ``cli`` (``plan``, ``paper-tables``).
+``result``, ``examples`` (YAML), ``ik`` (multi-start inverse kinematics of reach mode,
+``TerminalMode.CONSTRAINT``; ``planner.inverse_kinematics(problem)``), ``cli`` (``plan``, ``ik``,
+``paper-tables``).
 """
 
 from .ik import IkSolution, InverseKinematics
