@@ -4,7 +4,8 @@ Python API (SI units; the objective in the request's ``length_unit``)::
 
     from ctcr_planner.model import load_robot
     from ctcr_planner.ocp import (Planner, PlannerOptions, PlanProblem, PlanResult, PlanStatus,
-                                  Weights, OrientationMode, VolumeMeasure, SolveProgress)
+                                  Weights, OrientationMode, VolumeMeasure, SolveProgress,
+                                  TerminalMode)
 
     planner = Planner(load_robot("config/robots/table1.yaml"), intervals=10)
     problem = PlanProblem(initial_controls=y0, target_position=r_tar,
@@ -13,6 +14,13 @@ Python API (SI units; the objective in the request's ``length_unit``)::
                           length_unit=0.1)
     result = planner.solve(problem, warm_start=None, callback=None, time_limit=None)
     result.status, result.objective, result.controls          # PlanStatus, J, y(t_k) (m+1, 2N)
+
+    # Reach mode (planner_node's defaults): the target within 1 mm as a constraint, y_FTL derived.
+    reach = PlanProblem(initial_controls=y0, target_position=r_tar,
+                        weights=Weights(lambda0=400, lambda2=50, lambda3=5), length_unit=0.1,
+                        terminal_mode=TerminalMode.CONSTRAINT, position_tolerance=1e-3,
+                        distance_smoothing=1e-2)
+    planner.solve(reach, time_limit=3.0).final_tip_position
 
 Example files (``config/examples/*.yaml``) are read by :func:`load_example`, which converts their
 lengths (given in the file's ``length_unit``) to SI. Modules: ``problem`` (request, validation),
