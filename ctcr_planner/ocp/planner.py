@@ -535,6 +535,8 @@ class Planner:
         m, y0 = self.intervals, problem.initial_controls
         Y = y0[:, None] + (np.asarray(y_end, float) - y0)[:, None] * time_nodes(m)[None, :]
         X = [initial.X]
+        if np.array_equal(y_end, y0):   # the constant start: every node is y(0)'s equilibrium
+            return built.ocp.variables.pack(Y, np.zeros((y0.size, m)), X * (m + 1))
         for k in range(1, m + 1):
             try:
                 X.append(self.model.solve(Y[:, k], X0=X[-1]).X)
