@@ -34,7 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from ctcr_planner.model import KinematicsError   # noqa: E402
 from ctcr_planner.ocp import Planner, PlanStatus   # noqa: E402
 from ctcr_planner.ocp.examples import EXAMPLES_DIR, load_example   # noqa: E402
-from ctcr_planner.ocp.planner import IPOPT_OPTIONS   # noqa: E402
+from ctcr_planner.ocp.solver import IPOPT_OPTIONS   # noqa: E402
 
 DEVIATION = EXAMPLES_DIR / "6_1_ftl_deviation.yaml"
 SWEPT = EXAMPLES_DIR / "6_1_swept_area.yaml"

@@ -9,7 +9,7 @@ import pytest
 from ctcr_planner.model import load_robot
 from ctcr_planner.ocp import Planner, PlanProblem, PlanStatus, Weights
 from ctcr_planner.ocp.examples import EXAMPLES_DIR, load_example
-from ctcr_planner.ocp.planner import can_snap
+from ctcr_planner.ocp.verification import can_snap
 from ctcr_planner.model.robot import Robot
 
 ROBOT = load_robot("config/robots/high_curvature.yaml")

@@ -25,10 +25,11 @@ Python API (SI units; the objective in the request's ``length_unit``)::
 Example files (``config/examples/*.yaml``) are read by :func:`load_example`, which converts their
 lengths (given in the file's ``length_unit``) to SI. Modules: ``problem`` (request, validation),
 ``grid`` (time grid, (18)), ``objectives`` ((10)-(16) as CasADi expressions), ``nlp``
-(transcription and exact derivatives), ``planner`` (IPOPT, warm start, callback, verification),
-``result``, ``examples`` (YAML), ``ik`` (multi-start inverse kinematics of reach mode,
-``TerminalMode.CONSTRAINT``; ``planner.inverse_kinematics(problem)``), ``cli`` (``plan``, ``ik``,
-``paper-tables``).
+(transcription and exact derivatives), ``planner`` (a solve: warm start, callback, time limit),
+``solver`` (IPOPT instances, iteration monitor), ``reach`` (reach mode's starts and fallback),
+``verification`` (forward kinematics at every node, stability, status), ``result``, ``examples``
+(YAML), ``ik`` (multi-start inverse kinematics of reach mode, ``TerminalMode.CONSTRAINT``;
+``planner.inverse_kinematics(problem)``), ``cli`` (``plan``, ``ik``, ``paper-tables``).
 """
 
 from .ik import IkSolution, InverseKinematics

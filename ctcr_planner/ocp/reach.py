@@ -1,0 +1,180 @@
+"""Reach mode (``TerminalMode.CONSTRAINT``): the target as a constraint at t_m, started from the
+inverse-kinematics solutions in turn. No ROS.
+
+The target is a constraint at t_m (:func:`reach_bounds`, 1 % inside the tolerances), in an NLP of
+its own (penalty-mode solves keep the NLP without these rows). Terminal configurations come from the
+multi-start inverse kinematics (``ik.py``), searched lazily: first the follow-the-leader
+configuration that reaches the target (position targets with a derived y_FTL), then the general
+solutions nearest y(0). Each attempt starts IPOPT from y(t) interpolated linearly from y(0) to a
+terminal configuration, with the equilibria at the nodes (a feasible start), and is stopped after
+REACH_ITERATION_LIMIT iterations; at most MAX_REACH_ATTEMPTS attempts, then the verified
+straight-line motion to the first solution is the plan. A target no IK start reaches (searched
+within IK_TIME_SHARE of the time limit) is UNREACHABLE, planned to the nearest reachable pose. The
+time limit covers the whole request.
+
+Reference: a request with the FTL deviation (13), lambda2 > 0 and no y_FTL gets the
+follow-the-leader configuration that reaches the target position, nearest y(0); without one (an
+orientation target, or none found), the nearest FTL configuration of the first IK solution
+(``nearest_follow_the_leader``). ``PlanResult.reference_controls`` holds the y_FTL used.
+
+The functions here drive a :class:`~ctcr_planner.ocp.planner.Planner` through its steps
+(``ik_search``, ``interpolated_start``, ``interpolated_plan``, ``run``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import time
+
+import numpy as np
+
+from ctcr_planner.model.ftl import nearest_follow_the_leader
+
+from .ik import IkSearch, IkSolution, beyond_reach
+from .nlp import TranscribedOcp
+from .problem import OrientationMode, PlanProblem, TerminalMode, VolumeMeasure
+from .result import PlanResult, PlanStatus, SolverState
+from .solver import Budget, BuiltNlp
+from .verification import tangent_error
+
+# The reach constraint's radius and angle are this fraction inside the request's tolerances: the other
+# terms of (17) press the tip onto the constraint's boundary, where IPOPT may leave it outside by its
+# constraint tolerance and bound relaxation (~1e-6 relative), and the discretised model's tip differs
+# from the exact BVP's by up to ~3e-6 m (4 RK4 steps per segment, Table 1 robot at full length,
+# against scipy in test_reach): 1 % of a 1 mm tolerance covers both.
+REACH_TIGHTENING = 1e-2
+# Share of a request's time limit that reach mode's inverse-kinematics multi-start may use.
+IK_TIME_SHARE = 0.3
+# Reach mode: at most this many IPOPT solves per request (one per start), each stopped after this
+# many iterations: from a feasible start the section 6 weights converge in 7-40 iterations
+# (bench/reach.py), and a solve that has not converged by then rarely does within a time limit.
+MAX_REACH_ATTEMPTS = 3
+REACH_ITERATION_LIMIT = 60
+# Reach mode's IPOPT attempts stop this share of the time limit before it, so that the iteration
+# in progress and the straight-line fallback (forward kinematics and verification at every node)
+# end within the limit also on a loaded machine (bench/reach.py: up to 0.19 s over 3 s without).
+FALLBACK_RESERVE = 0.1
+
+
+def needs_reference(problem: PlanProblem) -> bool:
+    """The FTL deviation (13) weighs in but the request gives no y_FTL: the planner derives it."""
+    return (problem.volume_measure == VolumeMeasure.FTL_DEVIATION and problem.weights.lambda2 > 0
+            and problem.reference_controls is None)
+
+
+def reach_bounds(ocp: TranscribedOcp, problem: PlanProblem, lb: np.ndarray, ub: np.ndarray) -> None:
+    """Bounds of the reach rows at t_m (CONSTRAINT mode): |r - r_tar| <= tol' as |r - r_tar|^2 <=
+    tol'^2 (in the objective unit), and d3 . n_tar >= cos(tol_angle') or (q . q_tar)^2 >=
+    cos^2(tol_angle' / 2), each tolerance tightened by REACH_TIGHTENING."""
+    tightening = 1 - REACH_TIGHTENING
+    radius = tightening * problem.position_tolerance / problem.length_unit
+    ub[ocp.rows["terminal_position"]] = radius ** 2
+    angle = tightening * problem.orientation_tolerance
+    mode = OrientationMode(problem.orientation_mode)
+    if mode == OrientationMode.TANGENT:
+        lb[ocp.rows["terminal_tangent"]] = np.cos(angle)
+    if mode == OrientationMode.FULL:
+        lb[ocp.rows["terminal_quaternion"]] = np.cos(angle / 2) ** 2
+
+
+def terminals_and_reference(planner, problem: PlanProblem, budget: Budget):
+    """(terminal configurations, y_FTL): the lazily searched IK solutions of CONSTRAINT mode
+    (module docstring) and the request's y_FTL or, when the FTL deviation needs one
+    and the request gives none, the derived one (Reference). The IK may use up to
+    IK_TIME_SHARE of the request's time limit."""
+    deadline = time.monotonic() + IK_TIME_SHARE * budget.remaining()
+    aligned, reference = [], problem.reference_controls
+    if (needs_reference(problem) and problem.orientation_mode == OrientationMode.NONE
+            and not beyond_reach(planner.robot, problem.target_position)):
+        # An FTL configuration has N + 1 free controls: it can reach a position (N = 3),
+        # generically not a position and an orientation.
+        aligned = list(itertools.islice(planner.ik_search(problem, deadline, True), 1))
+        reference = aligned[0].controls if aligned else None
+    needs_general = problem.terminal_mode == TerminalMode.CONSTRAINT or reference is None
+    search = planner.ik_search(problem, deadline, False) if needs_general else None
+    if needs_reference(problem) and reference is None:
+        aligned = list(itertools.islice(search, 1))
+        source = aligned[0] if aligned else search.nearest
+        reference = nearest_follow_the_leader(
+            planner.robot, problem.initial_controls if source is None else source.controls)
+    return Terminals(aligned, search), reference
+
+
+def reach(planner, built: BuiltNlp, problem: PlanProblem, initial, state, terminals: "Terminals",
+          callback, budget: Budget) -> PlanResult:
+    """CONSTRAINT mode: solve from the motions towards the IK solutions in turn (after a given
+    warm start), at most MAX_REACH_ATTEMPTS solves of at most REACH_ITERATION_LIMIT
+    iterations; a target no IK start reaches is UNREACHABLE, planned to the nearest reachable
+    pose. See the module docstring."""
+    failures, first = [], None
+    for start in itertools.islice(itertools.chain([state] if state is not None else [],
+                                                  terminals), MAX_REACH_ATTEMPTS):
+        if isinstance(start, SolverState):
+            start_point = start
+        else:
+            first = start.controls if first is None else first
+            start_point = planner.interpolated_start(built, problem, initial, start.controls)
+        result = planner.run(built, problem, start_point, callback, budget, REACH_ITERATION_LIMIT,
+                             FALLBACK_RESERVE * budget.limit)
+        if result.status in (PlanStatus.SUCCEEDED, PlanStatus.CANCELLED, PlanStatus.PREEMPTED):
+            if failures:
+                result.message += f"; after {len(failures)} failed start(s): " + "; ".join(failures)
+            return result
+        failures.append(result.message)
+        if result.status == PlanStatus.TIME_LIMIT:
+            break
+    if first is None and terminals.nearest is not None:
+        return unreachable(planner, built, problem, initial, terminals.nearest, callback, budget)
+    if first is None:
+        return PlanResult(PlanStatus.SOLVER_ERROR, "no terminal configuration: every inverse-"
+                          "kinematics start failed" + "".join(f"; {f}" for f in failures),
+                          request_id=problem.request_id, length_unit=problem.length_unit)
+    fallback = planner.interpolated_plan(built, problem, initial, first)
+    fallback.message = ("no optimal plan (" + "; ".join(failures) + "): the plan is the "
+                        "verified straight-line motion in the joints to the first IK solution, "
+                        "feasible but not optimal")
+    return fallback
+
+
+def unreachable(planner, built: BuiltNlp, problem: PlanProblem, initial, nearest: IkSolution,
+                callback, budget: Budget) -> PlanResult:
+    """The target is outside the workspace (no IK start reaches it): plan to the nearest
+    reachable pose in CONSTRAINT mode, report UNREACHABLE with its distance to the target."""
+    retarget = dataclasses.replace(problem, target_position=nearest.tip_position,
+                                   target_tangent=nearest.tip_tangent,
+                                   target_quaternion=nearest.tip_quaternion)
+    reachable = dataclasses.replace(nearest, position_error=0.0, orientation_error=0.0)
+    result = reach(planner, built, retarget, initial, None, Terminals([reachable], None), callback,
+                   budget)
+    if not result.status.has_plan:
+        return result
+    result.tip_position_error = float(np.linalg.norm(result.final_tip_position
+                                                     - problem.target_position))
+    result.tip_tangent_error = tangent_error(problem, result.backbones[-1].tip_tangent)
+    result.status = PlanStatus.UNREACHABLE
+    result.message = (f"target out of reach: the nearest reachable tip "
+                      f"{np.round(nearest.tip_position, 6).tolist()} m is "
+                      f"{1e3 * nearest.position_error:.3f} mm from r_tar"
+                      + (f" and {np.degrees(nearest.orientation_error):.3f} deg from its "
+                         "orientation" if nearest.orientation_error > 0 else "")
+                      + f"; the plan ends there ({result.message})")
+    return result
+
+
+class Terminals:
+    """The terminal configurations of one request: the given ones (the aligned FTL solution),
+    then those of a lazy IK search (which runs only as far as they are taken); ``nearest`` is the
+    search's nearest miss."""
+
+    def __init__(self, given: list, search: IkSearch | None):
+        self._given, self._search = given, search
+
+    def __iter__(self):
+        yield from self._given
+        if self._search is not None:
+            yield from self._search
+
+    @property
+    def nearest(self) -> IkSolution | None:
+        return None if self._search is None else self._search.nearest

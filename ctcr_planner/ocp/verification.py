@@ -1,0 +1,186 @@
+"""Verification of a solved plan: forward kinematics at every node, the stability continuation
+check, the terminal tolerances; the result's status and message. No ROS.
+
+Verification: after IPOPT converges, the stand-alone forward kinematics ``model.solve`` is run at
+every node from the NLP's state; if it fails or its backbone differs from the NLP's by more than
+``verification_tolerance`` the result is SOLVER_ERROR, never a silent plan. A verified plan is
+SUCCEEDED only if its tip ends within ``position_tolerance`` (and, in CONSTRAINT mode, within
+``orientation_tolerance``), otherwise UNREACHABLE, whatever the weights.
+
+Stability (issue 16; ``PlanProblem.stability_guard``, on by default): the margin rows det G(s_j) >=
+delta of the NLP (``TranscribedOcp(stability_rows=True)``, left out for robots that cannot snap:
+:func:`can_snap`) and node 0 pinned to the robot's equilibrium are set by the planner; here:
+
+* the NLP nodes' own margins (from the NLP states, so an unstable node state is seen even where
+  the FK would switch branches) must be >= delta / 2;
+* continuation check (:meth:`PlanVerifier.continuation_check`): the interpolated controls are
+  followed with ``continuation_substeps`` warm-started forward-kinematics steps per interval; each
+  must converge, keep margin >= delta / 2 and arrive at the next node's state (within
+  ``continuation_tolerance``).
+
+Failing that, the result is UNSTABLE. Without the guard the check still runs with threshold 0 (a
+plan that leaves the stable branch is never SUCCEEDED). ``PlanResult.stability_margin`` is the
+minimum over the nodes and steps.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ctcr_planner.model import KinematicsError, KinematicsModel, Robot
+from ctcr_planner.model.equations import directors
+
+from .ik import angle_between, orientation_error
+from .problem import OrientationMode, PlanProblem, TerminalMode
+from .result import PlanResult, PlanStatus
+from .solver import PlannerOptions
+
+
+class PlanVerifier:
+    """Classifies a solved plan of one model (module docstring): ``classify(result, states,
+    return_status, stop_status, problem, limit, iteration_limit) -> result`` with its status,
+    message, stability margin and verified backbones."""
+
+    def __init__(self, model: KinematicsModel, options: PlannerOptions):
+        self.model, self.options = model, options
+        Xs, ys = ca.SX.sym("X", model.nx, model.n_nodes), ca.SX.sym("y", 2 * model.robot.n_tubes)
+        self._backbone_positions = ca.Function(
+            "backbone_positions", [Xs, ys], [model.backbone_expressions(Xs, ys)["r"]])
+        self._jacobi_dets = ca.Function(
+            "jacobi_dets", [Xs, ys], [model.jacobi_determinant_expressions(Xs, ys)])
+
+    def classify(self, result: PlanResult, states: list, return_status: str, stop_status,
+                 problem: PlanProblem, limit: float, iteration_limit=None) -> PlanResult:
+        """Status and message of a solve that ended with IPOPT's ``return_status`` (and the
+        monitor's ``stop_status``: time ``limit`` [s], ``iteration_limit``, the caller), after the
+        stability and verification checks of the module docstring."""
+        if return_status == "User_Requested_Stop" and stop_status is not None:
+            result.status = stop_status
+            result.message = {PlanStatus.TIME_LIMIT: f"time limit of {limit:g} s reached; controls are "
+                                                     "the last iterate, not a verified plan",
+                              PlanStatus.CANCELLED: "stopped on request (cancelled)",
+                              PlanStatus.SOLVER_ERROR: f"iteration limit of {iteration_limit} "
+                                                       "reached",
+                              PlanStatus.PREEMPTED: "stopped on request (preempted)"}[stop_status]
+            return result
+        if return_status == "Maximum_WallTime_Exceeded":
+            result.status, result.message = PlanStatus.TIME_LIMIT, "IPOPT max_wall_time reached"
+            return result
+        if return_status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+            result.status, result.message = PlanStatus.SOLVER_ERROR, f"IPOPT: {return_status}"
+            return result
+        threshold = problem.stability_margin / 2 if problem.stability_guard else 0.0
+        margins = [float(np.min(np.asarray(self._jacobi_dets(Xk, y)))) for y, Xk in zip(result.controls, states)]
+        result.stability_margin = min(margins)
+        low = [k for k in range(1, len(margins)) if not margins[k] >= threshold]
+        if low:
+            k = low[0]
+            result.status = PlanStatus.UNSTABLE
+            result.message = (f"unstable plan: the NLP state at t_{k} = {result.times[k]:.3f} has "
+                              f"stability margin {margins[k]:.4g} < {threshold:g} "
+                              f"({len(low)} node(s); IPOPT: {return_status})")
+            return result
+        try:
+            result.backbones = self.verified_backbones(result, states)
+        except KinematicsError as exc:
+            result.status, result.message = PlanStatus.SOLVER_ERROR, f"verification failed: {exc}"
+            return result
+        failure, step_margin = self.continuation_check(result, threshold)
+        result.stability_margin = min(result.stability_margin, step_margin)
+        if failure:
+            result.status = PlanStatus.UNSTABLE
+            result.message = f"unstable plan: {failure} (IPOPT: {return_status})"
+            return result
+        miss = terminal_miss(problem, result)
+        if miss:
+            result.status = PlanStatus.UNREACHABLE
+            result.message = (f"target not reached: {miss}; this is the best reachable plan for "
+                              f"these weights (IPOPT: {return_status})")
+        else:
+            result.status, result.message = PlanStatus.SUCCEEDED, f"IPOPT: {return_status}"
+        return result
+
+    def continuation_check(self, result: PlanResult, threshold: float) -> tuple[str, float]:
+        """Follow the piecewise-linear controls between the nodes with warm-started forward
+        kinematics, ``continuation_substeps`` steps per interval (module docstring, Stability).
+        Returns (why it fails or '', the minimum margin of the steps)."""
+        steps, lowest = self.options.continuation_substeps, np.inf
+        Y, backbones = result.controls, result.backbones
+        for k in range(len(Y) - 1):
+            X = backbones[k].X
+            for j in range(1, steps + 1):
+                y = Y[k] + (j / steps) * (Y[k + 1] - Y[k])
+                where = f"t = {result.times[k] + (j / steps) * (result.times[k + 1] - result.times[k]):.3f}"
+                try:
+                    backbone = self.model.solve(y, X0=X)
+                except KinematicsError as exc:
+                    return f"continuation step at {where} did not converge ({exc})", lowest
+                lowest = min(lowest, backbone.stability_margin)
+                if not backbone.stability_margin >= threshold:
+                    return (f"continuation step at {where} has stability margin "
+                            f"{backbone.stability_margin:.4g} < {threshold:g}"), lowest
+                X = backbone.X
+            jump = float(np.abs(backbone.r - backbones[k + 1].r).max())
+            if not jump <= self.options.continuation_tolerance:
+                return (f"the continuation from t_{k} arrives {jump:.3g} m from the NLP state at "
+                        f"t_{k + 1} (another branch: the robot would snap)"), lowest
+        return "", lowest
+
+    def verified_backbones(self, result: PlanResult, states: list) -> list:
+        """Forward kinematics at every node from the NLP state; raises KinematicsError on mismatch."""
+        backbones = []
+        for k, (y, Xk) in enumerate(zip(result.controls, states)):
+            backbone = self.model.solve(y, X0=Xk)
+            nlp_positions = np.asarray(self._backbone_positions(Xk, y)).T
+            mismatch = float(np.abs(backbone.r - nlp_positions).max())
+            if not mismatch <= self.options.verification_tolerance:
+                raise KinematicsError(
+                    f"at t_{k} = {result.times[k]:.3f} the NLP backbone is {mismatch:.3g} m from the "
+                    f"forward-kinematics equilibrium (tolerance {self.options.verification_tolerance:g} m)")
+            backbones.append(backbone)
+        return backbones
+
+
+def can_snap(robot: Robot) -> bool:
+    """False only where the closed form proves a single (stable) equilibrium for every control
+    within the length limits: one tube, or two tubes with c l_2,max^2 <= pi^2/4, c = kappa_1
+    kappa_2 K11_1 K11_2 / (K11_1 + K11_2) (1/K33_1 + 1/K33_2) (model/stability.py, issue 16; exposed
+    overlap l_2 = L_2 <= max_length_2). N >= 3: True (no closed form)."""
+    n = robot.n_tubes
+    if n == 1:
+        return False
+    if n >= 3:
+        return True
+    t1, t2 = robot.tubes
+    kappa = [float(np.hypot(*t.precurvature[:2])) for t in (t1, t2)]
+    c = (kappa[0] * kappa[1] * t1.K11 * t2.K11 / (t1.K11 + t2.K11) * (1 / t1.K33 + 1 / t2.K33))
+    return bool(c * robot.max_lengths[1] ** 2 > np.pi ** 2 / 4)
+
+
+def terminal_miss(problem: PlanProblem, result: PlanResult) -> str:
+    """Why the plan's end misses the target ('' if it does not): the tip position beyond
+    position_tolerance, and in CONSTRAINT mode the orientation beyond orientation_tolerance."""
+    misses = []
+    if not result.tip_position_error <= problem.position_tolerance:
+        misses.append(f"the tip ends {1e3 * result.tip_position_error:.3f} mm from r_tar "
+                      f"(tolerance {1e3 * problem.position_tolerance:.3f} mm)")
+    if problem.terminal_mode == TerminalMode.CONSTRAINT:
+        angle = orientation_error(problem.orientation_mode, result.backbones[-1],
+                                  problem.target_tangent, problem.target_quaternion)
+        if not angle <= problem.orientation_tolerance:
+            misses.append(f"the tip orientation is {np.degrees(angle):.3f} deg off (tolerance "
+                          f"{np.degrees(problem.orientation_tolerance):.3f} deg)")
+    return " and ".join(misses)
+
+
+def tangent_error(problem: PlanProblem, tip_tangent) -> float:
+    """Angle [rad] between d3(y(1), l_1) and the targeted tangent (0 without one)."""
+    mode = OrientationMode(problem.orientation_mode)
+    if mode == OrientationMode.TANGENT:
+        return angle_between(tip_tangent, problem.target_tangent)
+    if mode == OrientationMode.FULL:
+        return angle_between(tip_tangent, np.asarray(directors(problem.target_quaternion)[2]).ravel())
+    if problem.path_tangents is not None:
+        return angle_between(tip_tangent, np.atleast_2d(problem.path_tangents)[-1])
+    return 0.0
