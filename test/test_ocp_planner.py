@@ -2,17 +2,15 @@
 
 import dataclasses
 
-import casadi as ca
 import numpy as np
+import objective_reference as independent
 import pytest
 from test_kinematics import run_in_threads
 
-from ctcr_planner.model import FollowTheLeaderCurve, KinematicsError
+from ctcr_planner.model import KinematicsError
 from ctcr_planner.ocp import Planner, PlanStatus
-from ctcr_planner.ocp import objectives as obj
 from ctcr_planner.ocp.examples import EXAMPLES_DIR, load_example
-from ctcr_planner.ocp.grid import resample_in_time, trapezoid_weights
-from ctcr_planner.ocp.problem import PAPER_DISTANCE_SMOOTHING
+from ctcr_planner.ocp.grid import resample_in_time
 from ctcr_planner.ocp.result import PlanResult, SolverState
 
 M = 5   # intervals: enough for the properties below, small for the test runtime
@@ -86,13 +84,27 @@ def test_warm_start_reuses_the_built_solver_and_needs_fewer_iterations(planner):
     assert warm.objective == pytest.approx(cold.objective, rel=1e-6)
 
 
-def independent_J2(result, reference, unit):
-    """(13) from the verified forward-kinematics backbones and the numeric FTL curve, trapezoid in
-    t and s (the NLP's smoothing of the distance included)."""
-    curve = FollowTheLeaderCurve(planner_robot(), reference)
-    inner = [float(obj.ftl_deviation_inner(ca.DM(b.s).T, ca.DM(b.r.T), ca.DM(curve.position(b.s).T),
-                                           unit, PAPER_DISTANCE_SMOOTHING)) for b in result.backbones]
-    return float(trapezoid_weights(M) @ inner)
+@pytest.mark.parametrize("name", ["6_1_ftl_deviation.yaml", "6_1_swept_area.yaml"])
+def test_objective_terms_match_an_independent_evaluation_of_the_plan(planner, name):
+    """J2 ((13)-(14) and (15)), J3 with its 1/m (m = 5), M1 and J = lambda0 M1 + lambda2 J2 +
+    lambda3 J3 recomputed with numpy/scipy from the plan's controls and verified backbones
+    (test/objective_reference.py), not from the NLP's expressions."""
+    problem = example(name).problem
+    result = planner.solve(problem)
+    assert result.status == PlanStatus.SUCCEEDED, result.message
+    unit, w = problem.length_unit, problem.weights
+    if name == "6_1_ftl_deviation.yaml":
+        J2 = independent.ftl_deviation(result, planner.robot, problem.reference_controls, unit,
+                                       problem.distance_smoothing)
+    else:
+        J2 = independent.swept_area(result, unit)
+        assert independent.swept_area_by_triangles(result, unit) == pytest.approx(J2, rel=1e-2)
+    J3 = independent.rate_regularisation(result, unit)
+    M1 = independent.position_penalty(result, problem.target_position, unit)
+    assert (result.J2, result.J3, result.M1) == pytest.approx((J2, J3, M1), rel=1e-9)
+    assert result.objective == pytest.approx(w.lambda0 * M1 + w.lambda2 * J2 + w.lambda3 * J3,
+                                             rel=1e-9)
+    assert M1 > 0 and J2 > 0 and J3 > 0   # every term shows
 
 
 def test_one_built_solver_serves_any_ftl_reference():
@@ -106,8 +118,9 @@ def test_one_built_solver_serves_any_ftl_reference():
                                                       else [])).problem
         results[name] = fresh.solve(problem)
         assert results[name].status.has_plan, results[name].message
-        assert results[name].J2 == pytest.approx(
-            independent_J2(results[name], problem.reference_controls, problem.length_unit), rel=1e-6)
+        assert results[name].J2 == pytest.approx(independent.ftl_deviation(
+            results[name], fresh.robot, problem.reference_controls, problem.length_unit,
+            problem.distance_smoothing), rel=1e-9)
     assert fresh.build_count == 1
     assert len({round(r.J2, 6) for r in results.values()}) == 3
     again = fresh.solve(example("6_1_ftl_deviation.yaml").problem)
@@ -146,6 +159,22 @@ def test_a_reference_that_is_not_follow_the_leader_is_an_invalid_request(planner
     assert planner.build_count == builds
 
 
+TABLE_1_MAX_LENGTHS = np.array([0.33, 0.22, 0.11])   # m, the paper's Table 1
+
+
+def test_a_target_out_of_reach_presses_the_plan_against_the_length_bounds(planner):
+    """(9): r_tar 0.5 m up, beyond tube 1's 0.33 m. The best reachable plan (UNREACHABLE is the
+    contract) ends with l_1 = max_length_1 and L_3 = 0, both bounds active, and no exposed length
+    l_k = L_k + ... + L_N (summed here) beyond Table 1's at any node."""
+    result = planner.solve(example("6_1_ftl_deviation.yaml", "target_position=[0, 0, 5]").problem)
+    assert result.status == PlanStatus.UNREACHABLE, result.message
+    segments = result.controls[:, :3]
+    exposed = np.cumsum(segments[:, ::-1], axis=1)[:, ::-1]
+    assert np.all(exposed <= TABLE_1_MAX_LENGTHS + 1e-9) and np.all(segments >= -1e-9)
+    assert exposed[-1, 0] == pytest.approx(TABLE_1_MAX_LENGTHS[0], abs=1e-8)
+    assert segments[-1, 2] == pytest.approx(0.0, abs=1e-8)
+
+
 def test_time_limit_gives_time_limit_status(planner):
     result = planner.solve(example("6_1_ftl_deviation.yaml").problem, time_limit=1e-6)
     assert result.status == PlanStatus.TIME_LIMIT
@@ -168,10 +197,17 @@ def test_callback_reports_progress_and_can_stop_the_solve(planner, answer, statu
     assert seen[0].constraint_violation < 1e-9   # the initial guess is the initial equilibrium
 
 
-@pytest.mark.parametrize("failure", ["no convergence", "other equilibrium"])
+@pytest.mark.parametrize("failure", ["no convergence", "other equilibrium", "at t_1 only"])
 def test_failed_verification_is_a_solver_error(planner, monkeypatch, failure):
-    """The forward kinematics at the nodes (called with the NLP state as X0) fails or disagrees."""
+    """The forward kinematics at the nodes (called with the NLP state as X0) fails or disagrees;
+    'at t_1 only': it disagrees at the first interior node alone, by more than the verification
+    tolerance and less than the continuation check's (the verification looks at every node)."""
+    problem = example("6_1_ftl_deviation.yaml").problem
+    options = planner.options
+    offset = 5 * options.verification_tolerance
+    assert offset < options.continuation_tolerance
     solve = planner.model.solve
+    disagreed = []
 
     def failing_solve(y, X0=None):
         backbone = solve(y, X0)
@@ -179,13 +215,20 @@ def test_failed_verification_is_a_solver_error(planner, monkeypatch, failure):
             return backbone
         if failure == "no convergence":
             raise KinematicsError("no convergence")
-        backbone.r = backbone.r + 1e-6
+        if failure == "at t_1 only" and (disagreed or np.allclose(y, problem.initial_controls, rtol=0,
+                                                               atol=1e-9)):
+            return backbone   # t_0 (y(0), within IPOPT's bound relaxation) and every call after t_1's
+        disagreed.append(y)
+        backbone.r = backbone.r + offset
         return backbone
 
     monkeypatch.setattr(planner.model, "solve", failing_solve)
-    result = planner.solve(example("6_1_ftl_deviation.yaml").problem)
-    assert result.status == PlanStatus.SOLVER_ERROR and "verification" in result.message
+    result = planner.solve(problem)
+    assert result.status == PlanStatus.SOLVER_ERROR and "verification" in result.message, \
+        result.message
     assert result.backbones is None
+    if failure == "at t_1 only":
+        assert "at t_1 = 0.200" in result.message, result.message
 
 
 def test_invalid_request_is_rejected_before_any_solve(planner):
