@@ -51,10 +51,12 @@ TYPES = {"/plan_request": "ctcr_planner/msg/PlanRequest",
 
 
 def tangent_request() -> PlanRequest:
-    """Paper 6.1's target with a tip tangent target (tangent form (11) of M1)."""
+    """Paper 6.1's target with a tip tangent target in the tangent form (11) of M1 (penalty mode:
+    the tip ends within 2 cm, SUCCEEDED; as a reach constraint this tangent is 1.3 deg out of reach)."""
     request = PlanRequest(request_id="cycle", orientation_mode=PlanRequest.ORIENTATION_TANGENT,
                           lambda0=400.0, lambda2=50.0, lambda3=5.0, lambda_orientation=0.1,
                           intervals=5, length_unit=0.1, position_tolerance=0.02,
+                          terminal_mode=PlanRequest.TERMINAL_PENALTY,
                           initial_controls=PAPER_INITIAL_CONTROLS, time_limit=60.0)
     request.header.frame_id = "ctcr_base"
     request.target_position.x, request.target_position.z = -0.04, 0.10
@@ -93,8 +95,7 @@ def record_cycle(ros, bag_dir):
     results = listener.received["/plan_result"]
     assert ros.spin_until(lambda: results, SOLVE_TIMEOUT), "no plan_result"
     result = deserialize_message(results[0], PlanResult)
-    assert result.status in (PlanResult.STATUS_SUCCEEDED, PlanResult.STATUS_UNREACHABLE), \
-        result.message
+    assert result.status == PlanResult.STATUS_SUCCEEDED, result.message
     statuses = listener.received["/execution_status"]
     assert ros.spin_until(lambda: deserialize_message(statuses[-1], ExecutionStatus).state
                           == ExecutionStatus.STATE_SUCCEEDED, 10.0)

@@ -1,25 +1,21 @@
-"""Replay: subscribers receive the recorded byte sequences per topic, in order, with the recorded
-timing (scaled by the rate), honouring start offset and topic filter; bad bags are refused."""
+"""Replay: subscribers receive the recorded byte sequences per topic, in order, paced by the
+recorded timing (scaled by the rate, checked on a stand-in clock), honouring start offset and
+topic filter; bad bags are refused. How closely the real clock follows is bench/replay.py's."""
 
 from __future__ import annotations
 
 import functools
-import statistics
+from types import SimpleNamespace
 
 import pytest
 from bag_traffic import TOPICS, deep_queue
 from test_bag_record import record_traffic
 
+from ctcr_planner.bag import replay
 from ctcr_planner.bag.reader import Bag, BagError
 from ctcr_planner.bag.replay import BagReplayer
 
 GAP = 0.04               # s between published messages while recording
-# Send time (the replayer's publish stamp) relative to the first message, against the bag's log
-# time relative to its first, divided by the rate: the median error must be within
-# TIMING_TOLERANCE, every error within LOAD_TOLERANCE (a replay thread starved by a loaded
-# machine may be late now and then; a wrong rate or an accumulating delay is off by 0.4 s at the end).
-TIMING_TOLERANCE = 0.025  # s
-LOAD_TOLERANCE = 0.2      # s
 
 
 class RawSink:
@@ -78,7 +74,7 @@ def _play(ros, bag, sink_topics, **options):
     return recorded, sink, replayer
 
 
-def test_replay_sends_the_same_bytes_in_order_with_the_recorded_timing(ros, traffic_bag):
+def test_replay_sends_the_same_bytes_in_order(ros, traffic_bag):
     topics = ["/" + t for t in TOPICS]
     recorded, sink, replayer = _play(ros, traffic_bag, topics, rate=2.0)
     for topic in topics:
@@ -86,10 +82,48 @@ def test_replay_sends_the_same_bytes_in_order_with_the_recorded_timing(ros, traf
     in_order = sorted((m for ms in recorded.values() for m in ms), key=lambda m: m.log_time)
     sent = sorted(sink.sent, key=lambda entry: entry[1])
     assert [t for t, _ in sent] == [m.topic for m in in_order]
-    errors = [(sent[k][1] - sent[0][1]) - (m.log_time - in_order[0].log_time) / 1e9 / 2.0
-              for k, m in enumerate(in_order)]
-    assert statistics.median(abs(e) for e in errors) < TIMING_TOLERANCE, errors
-    assert max(abs(e) for e in errors) < LOAD_TOLERANCE, errors
+
+
+class StandInClock:
+    """The replayer's clock and stop event: time moves only by the replayer's waits and by
+    ``publish_cost`` per publish (so a pacing that drifts by the time it spends shows)."""
+
+    def __init__(self, publish_cost: float):
+        self.now, self.publish_cost, self.sent = 1000.0, publish_cost, []
+
+    def monotonic(self) -> float:
+        return self.now
+
+    def wait(self, seconds: float) -> bool:
+        self.now += max(seconds, 0.0)
+        return False   # never stopped
+
+    def is_set(self) -> bool:
+        return False
+
+    def publisher(self, topic: str) -> SimpleNamespace:
+        """A publisher of ``topic`` that notes (topic, data, time) of every publish."""
+        def publish(data) -> None:
+            self.sent.append((topic, data, self.now))
+            self.now += self.publish_cost
+        return SimpleNamespace(publish=publish)
+
+
+def test_replay_sends_each_message_at_its_log_time_over_the_rate(ros, traffic_bag, monkeypatch):
+    """Send time - first send time = (log time - first log time) / rate for every message, on a
+    stand-in clock (no wall-clock bound)."""
+    rate = 2.0
+    clock = StandInClock(publish_cost=1e-3)   # below the recorded gaps over the rate
+    replayer = BagReplayer(ros.node("replay"), traffic_bag, rate=rate)
+    monkeypatch.setattr(replay, "time", clock)
+    monkeypatch.setattr(replayer, "_stop", clock)
+    replayer.publishers = {topic: clock.publisher(topic) for topic in replayer.publishers}
+    recorded = list(Bag(traffic_bag).messages())
+    assert replayer.play_once() == len(recorded)
+    assert [(topic, data) for topic, data, _ in clock.sent] == [(m.topic, m.data) for m in recorded]
+    sent = [at - clock.sent[0][2] for _, _, at in clock.sent]
+    assert sent == pytest.approx([(m.log_time - recorded[0].log_time) / 1e9 / rate
+                                  for m in recorded], abs=1e-9)
 
 
 def test_replay_topic_filter_and_start_offset(ros, traffic_bag):

@@ -18,6 +18,7 @@ from geometry_msgs.msg import PoseStamped, Quaternion
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
@@ -79,9 +80,14 @@ class Graph:
 
     def __init__(self, ros, planner=(), sim=True, sim_params=(), sim_class=None):
         self.ros = ros
+        # A time limit no load reaches: the outcome must not depend on the machine's speed (with
+        # 3 s, a loaded machine got the straight-line fallback instead of an optimum).
+        defaults = [Parameter("intervals", value=INTERVALS),
+                    Parameter("trajectory_duration", value=DURATION),
+                    Parameter("time_limit", value=SOLVE_TIMEOUT)]
+        given = {parameter.name for parameter in planner}
         self.planner = ros.add(PlannerNode(context=ros.context, parameter_overrides=[
-            Parameter("intervals", value=INTERVALS), Parameter("trajectory_duration", value=DURATION),
-            *planner]))
+            *(p for p in defaults if p.name not in given), *planner]))
         self.sim = (ros.add((sim_class or SimNode)(context=ros.context, parameter_overrides=[
             Parameter("rate_hz", value=SIM_RATE), *sim_params])) if sim else None)
         self.user = ros.node("user")
@@ -161,7 +167,7 @@ def test_target_pose_is_planned_executed_and_reached(ros):
     assert result.request_id and result.n_tubes == N_TUBES and len(result.points) == INTERVALS + 1
     ros.spin_for(0.1)
     progress = [p for p in graph.received["plan_progress"] if p.request_id == result.request_id]
-    assert [p.iteration for p in progress] == list(range(result.iterations + 1))
+    assert [p.iteration for p in progress] == list(range(result.iterations + 1)), result.message
     assert progress[-1].objective == pytest.approx(result.objective, rel=1e-6)
     np.testing.assert_allclose(np.concatenate([result.points[0].segment_lengths,
                                                result.points[0].rotations]),
@@ -227,6 +233,49 @@ def test_the_sim_passes_through_every_planned_point(ros):
                                    err_msg=f"node {k}")
 
 
+# The README's QoS of the planner's latched outputs, written out here (not nodes/topics.QOS).
+LATE_JOINER_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+PLAN_OUTPUTS = {"planned_trajectory": JointTrajectory, "planned_backbone": MarkerArray,
+                "plan_result": PlanResult}
+
+
+def header_of(msg):
+    return msg.markers[0].header if isinstance(msg, MarkerArray) else msg.header
+
+
+def test_a_late_joiner_gets_the_plan_whose_result_was_sent_after_it(ros):
+    """A node that subscribes (reliable, transient_local) after a plan went out gets its
+    trajectory, markers and PlanResult, the same plan (header stamp); the PlanResult was sent
+    after the trajectory and the markers it announces (their send times). Its points carry the
+    node rates v(t_k): the central differences (y_{k+1} - y_{k-1}) / (t_{k+1} - t_{k-1}) of its
+    controls inside, one-sided at t_0 and t_m (README)."""
+    graph = Graph(ros, sim=False)
+    graph.publish("plan_request", plan_request_6_1("announced", lambda2=200.0))
+    result = graph.next_result()
+    assert result.status == PlanResult.STATUS_SUCCEEDED, result.message
+    late, received = ros.node("late_joiner"), {}
+    for topic, msg_type in PLAN_OUTPUTS.items():
+        late.create_subscription(msg_type, topic,
+                                 lambda msg, info, topic=topic: received.setdefault(topic, (msg, info)),
+                                 LATE_JOINER_QOS)
+    assert ros.spin_until(lambda: len(received) == len(PLAN_OUTPUTS)), sorted(received)
+    assert {(stamp.sec, stamp.nanosec) for stamp in (header_of(msg).stamp for msg, _ in
+                                                      received.values())} == \
+        {(result.header.stamp.sec, result.header.stamp.nanosec)}
+    sent = {topic: info["source_timestamp"] for topic, (_, info) in received.items()}
+    assert sent["plan_result"] > max(sent["planned_trajectory"], sent["planned_backbone"]), sent
+
+    t = np.array([p.t for p in result.points])
+    y = np.array([[*p.segment_lengths, *p.rotations] for p in result.points])
+    rates = np.array([[*p.segment_length_rates, *p.rotation_rates] for p in result.points])
+    assert np.abs(np.diff(y, 2, axis=0)).max() > 1e-4, "y(t) linear: the rates show nothing"
+    np.testing.assert_allclose(rates[1:-1], (y[2:] - y[:-2]) / (t[2:] - t[:-2])[:, None],
+                               rtol=0, atol=1e-8)
+    np.testing.assert_allclose(rates[[0, -1]], [(y[1] - y[0]) / (t[1] - t[0]),
+                                                (y[-1] - y[-2]) / (t[-1] - t[-2])], rtol=0, atol=1e-8)
+
+
 def check_plan_markers(markers: MarkerArray, nodes: int) -> None:
     """DELETEALL first; backbone sections coloured by tube count; tip trace through every node."""
     assert markers.markers[0].action == Marker.DELETEALL
@@ -269,12 +318,13 @@ def test_target_path_gives_a_path_tracking_plan(ros):
     end = np.array([-0.001, 0.012, 0.078])
     graph = Graph(ros, planner=[Parameter("lambda0", value=5.0), Parameter("lambda2", value=0.0),
                                 Parameter("lambda_orientation", value=0.1),
-                                Parameter("terminal_mode", value="penalty")])
+                                Parameter("terminal_mode", value="penalty"),
+                                Parameter("position_tolerance", value=0.01)])   # 6.2's: 1 cm
     graph.wait_for_joint_state()
     path = straight_path(start.tip_position, end, tangent=start.tip_tangent)
     graph.publish("target_path", path)
     result = graph.next_result()
-    assert result.status in (PlanResult.STATUS_SUCCEEDED, PlanResult.STATUS_UNREACHABLE), result.message
+    assert result.status == PlanResult.STATUS_SUCCEEDED, result.message
     assert result.tip_tangent_error < 0.1     # rad: the tangent term of J1 holds the direction
     # The planned tip trace stays near the requested line (it is the J1 term that keeps it there).
     markers = {m.ns: m for m in graph.latest("planned_backbone").markers}
@@ -296,7 +346,7 @@ def test_path_orientations_are_read_only_with_an_orientation_weight(ros):
         stamped.pose.orientation = Quaternion(x=0.0, y=0.0, z=0.0, w=0.0)
     graph.publish("target_path", path)
     result = graph.next_result()
-    assert result.status in (PlanResult.STATUS_SUCCEEDED, PlanResult.STATUS_UNREACHABLE), result.message
+    assert result.status == PlanResult.STATUS_SUCCEEDED, result.message
     assert graph.planner.set_parameters([Parameter("lambda_orientation", value=0.1)])[0].successful
     graph.publish("target_path", path)
     result = graph.next_result()
@@ -538,14 +588,14 @@ def test_the_initial_condition_is_the_last_good_joint_state(ros):
                                atol=1e-12)
 
 
-def test_the_time_limit_holds(ros):
+def test_a_solve_stopped_by_its_time_limit_gives_the_last_iterate_and_no_trajectory(ros):
+    """How far a solve overshoots its limit is measured by bench/time_limit.py, not asserted."""
     graph = Graph(ros, sim=False)
     limit, intervals = 0.01, 20   # the parameter's minimum; this solve takes 25 times longer
     graph.publish("plan_request", plan_request_6_1("limited", intervals, lambda2=200.0,
                                                    time_limit=limit))
     result = graph.next_result()
     assert result.status == PlanResult.STATUS_TIME_LIMIT, result.message
-    assert result.solve_time < limit + 0.5
     assert len(result.points) == intervals + 1     # the last iterate, but no trajectory
     ros.spin_for(0.2)
     assert not graph.received["planned_trajectory"]
