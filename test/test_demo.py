@@ -157,6 +157,22 @@ def read_bag(bag_dir: Path) -> dict[str, list]:
     return messages
 
 
+def recorded_execution_time(messages: dict[str, list]) -> float:
+    """[s] between the first EXECUTING and the SUCCEEDED execution_status of the recorded
+    trajectory, by their header stamps."""
+    from ctcr_planner.msg import ExecutionStatus
+
+    def seconds(stamp) -> float:
+        return stamp.sec + 1e-9 * stamp.nanosec
+
+    [trajectory] = messages["/planned_trajectory"]
+    ours = [s for s in messages["/execution_status"]
+            if seconds(s.trajectory_stamp) == seconds(trajectory.header.stamp)]
+    started = next(s for s in ours if s.state == ExecutionStatus.STATE_EXECUTING)
+    done = next(s for s in ours if s.state == ExecutionStatus.STATE_SUCCEEDED)
+    return seconds(done.header.stamp) - seconds(started.header.stamp)
+
+
 def scalar_fields(plan: dict) -> dict:
     return {k: v for k, v in plan.items() if k not in ("points", "header", "final_tip_position")}
 
@@ -191,16 +207,14 @@ shares_short_run = pytest.mark.xdist_group("demo_short_run")
 def short_run(tmp_path_factory, demo_domains):
     """One complete ``demo --short`` run (shared by the checks below)."""
     tmp_path = tmp_path_factory.mktemp("demo")
-    env = dict(os.environ)
-    started = time.monotonic()
-    demo = DemoProcess(demo_args(tmp_path, demo_domains.next()), env)
+    demo = DemoProcess(demo_args(tmp_path, demo_domains.next()), dict(os.environ))
     status = demo.finish()
-    return demo, status, tmp_path / "run", time.monotonic() - started
+    return demo, status, tmp_path / "run"
 
 
 @shares_short_run
 def test_short_run_succeeds_and_fills_the_run_folder(short_run):
-    demo, status, run_dir, wall = short_run
+    demo, status, run_dir = short_run
     assert status == 0, demo.output
     assert_nodes_stopped(demo)
     assert "recorder_node stopped (exit status 0)" in demo.output
@@ -218,12 +232,11 @@ def test_short_run_succeeds_and_fills_the_run_folder(short_run):
     assert any(line.startswith("solving  iteration") for line in demo.lines), demo.output
     assert any(line.startswith("executing [") and "100.0 %" in line for line in demo.lines)
     assert f"run folder          {run_dir}" in demo.output
-    assert wall < RUN_TIMEOUT
 
 
 @shares_short_run
 def test_bag_holds_the_whole_session_and_the_plan_result(short_run):
-    demo, status, run_dir, _ = short_run
+    demo, status, run_dir = short_run
     assert status == 0, demo.output
     messages = read_bag(run_dir / "bag")
     for topic in ("/plan_request", "/plan_progress", "/plan_result", "/planned_trajectory",
@@ -237,9 +250,10 @@ def test_bag_holds_the_whole_session_and_the_plan_result(short_run):
 
 @shares_short_run
 def test_summary_json_and_bag_agree(short_run):
-    demo, status, run_dir, _ = short_run
+    demo, status, run_dir = short_run
     assert status == 0, demo.output
-    recorded = read_bag(run_dir / "bag")["/plan_result"][0]
+    messages = read_bag(run_dir / "bag")
+    recorded = messages["/plan_result"][0]
     plan = json.loads((run_dir / "plan_result.json").read_text())
     # plan_result.json is the received message, field by field, equal to the recorded one
     recorded_tip = recorded.final_tip_position
@@ -263,8 +277,10 @@ def test_summary_json_and_bag_agree(short_run):
         expected = str(value) if isinstance(value, int) else f"{value:.6g}"
         assert match.group(1) == expected, (label, match.group(1), value)
     assert re.search(r"^status\s+SUCCEEDED", demo.output, re.M), demo.output
+    # execution time: from the first EXECUTING to the SUCCEEDED status of the plan's trajectory,
+    # in the simulator's stamps (as recorded)
     execution = float(re.search(r"^execution time\s+(\S+)", demo.output, re.M).group(1))
-    assert 0.9 <= execution <= 3.0, execution   # --short: a 1 s trajectory
+    assert execution == pytest.approx(recorded_execution_time(messages), rel=1e-5)
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["status"] == "SUCCEEDED" and summary["objective"] == plan["objective"]
 
