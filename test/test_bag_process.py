@@ -9,6 +9,7 @@ import subprocess
 import time
 
 import pytest
+from mcap.exceptions import EndOfFile
 from mcap.reader import NonSeekingReader
 from mcap.writer import CompressionType, Writer
 from mcap_ros2.decoder import DecoderFactory
@@ -85,7 +86,7 @@ def test_sigkill_loses_at_most_the_open_chunk(ros_localhost, process_env, tmp_pa
     with open(file, "rb") as stream:
         reader = NonSeekingReader(stream, decoder_factories=[DecoderFactory()])
         decoded = []
-        with pytest.raises(Exception):   # the damaged tail ends the stream
+        with pytest.raises(EndOfFile):   # no footer: the writer writes whole records
             for _, _, _, msg in reader.iter_decoded_messages(log_time_order=False):
                 decoded.append(int(msg.data[:6]))
     assert decoded == numbers

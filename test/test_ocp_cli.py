@@ -1,12 +1,19 @@
 """The plan and paper-tables verbs: in process (the ``cli`` fixture), and the installed console
 script as a process (sourced and not)."""
 
+import functools
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
 
+import objective_reference as independent
 import pytest
+
+from ctcr_planner.ocp import Planner, PlanStatus
+from ctcr_planner.ocp import cli as ocp_cli
+from ctcr_planner.ocp.examples import EXAMPLES_DIR, load_example
 
 EXAMPLE = str(Path(__file__).resolve().parents[1] / "config" / "examples" / "6_3_reorient.yaml")
 
@@ -68,11 +75,69 @@ def test_plan_reports_a_bad_example_in_one_line_without_traceback(tmp_path, cont
     assert words in done.stderr and done.stderr.count("\n") == 1, done.stderr
 
 
-def test_paper_tables_prints_both_tables_next_to_the_paper(cli):
+# The paper's Tables 2 and 3 as published (section 6.1), lambda2 -> (J2, J); not read from the YAML.
+PAPER_TABLES = {
+    "Table 2": {0: (0.0544, 20.4121), 50: (0.0220, 21.8843), 100: (0.0162, 22.8030),
+                200: (0.0107, 23.9423)},
+    "Table 3": {0: (0.4586, 20.4121), 5: (0.2716, 22.9218), 10: (0.2117, 24.0679),
+                20: (0.1712, 25.2532)},
+}
+TABLE_EXAMPLES = {"Table 2": "6_1_ftl_deviation.yaml", "Table 3": "6_1_swept_area.yaml"}
+PRINTED = 1e-4   # the tables' 4 decimals, with room for the last digit's rounding
+ROW = re.compile(r"^\s*(\S+) \|\s+(\S+)\s+(\S+) \|\s+(\S+)\s+(\S+) \|\s+\S+\s+\d+\s+\S+\s+(\w+)$")
+
+
+def printed_tables(text: str) -> dict[str, dict[float, tuple]]:
+    """{'Table 2': {lambda2: (J2 paper, J2 ours, J paper, J ours, status)}, ...} of a
+    ``paper-tables`` print-out (also the README's copy of it)."""
+    tables, rows = {}, None
+    for line in text.splitlines():
+        if line.startswith(tuple(PAPER_TABLES)):
+            rows = tables[line[:7]] = {}
+        elif rows is not None and (match := ROW.match(line)):
+            *numbers, status = match.groups()
+            lambda2, *values = (float(v) for v in numbers)
+            rows[lambda2] = (*values, status)
+    return tables
+
+
+def ours(table: str) -> dict[float, tuple[float, float]]:
+    """lambda2 -> (J2, J) of our plans, recomputed with the Python API (cold starts) and checked
+    against the independent evaluation of test/objective_reference.py."""
+    values, planner = {}, None
+    for lambda2 in PAPER_TABLES[table]:
+        example = load_example(EXAMPLES_DIR / TABLE_EXAMPLES[table], [f"lambda2={lambda2}"])
+        problem, unit, w = example.problem, example.problem.length_unit, example.problem.weights
+        planner = planner or Planner(example.robot, example.intervals, share_builds=True)
+        result = planner.solve(problem)
+        assert result.status == PlanStatus.SUCCEEDED, result.message
+        J2 = (independent.swept_area(result, unit) if table == "Table 3" else
+              independent.ftl_deviation(result, example.robot, problem.reference_controls, unit,
+                                        problem.distance_smoothing))
+        J = (w.lambda0 * independent.position_penalty(result, problem.target_position, unit)
+             + lambda2 * J2 + w.lambda3 * independent.rate_regularisation(result, unit))
+        assert (result.J2, result.objective) == pytest.approx((J2, J), rel=1e-9)
+        values[lambda2] = (J2, J)
+    return values
+
+
+def test_paper_tables_prints_the_papers_values_next_to_ours_recomputed_and_the_readme_agrees(
+        cli, monkeypatch):
+    """The paper columns are the published values; ours are the J2 ((13) resp. (15)) and J of the
+    plans, recomputed here; the README's copy of the print-out shows the same numbers. (The verb's
+    Planner shares the builds of the recomputation: the same NLPs, built once.)"""
+    recomputed = {table: ours(table) for table in PAPER_TABLES}
+    monkeypatch.setattr(ocp_cli, "Planner", functools.partial(Planner, share_builds=True))
     done = cli("paper-tables")
     assert done.returncode == 0, done.stderr
-    out = done.stdout
-    assert "Table 2" in out and "Table 3" in out
-    for paper_value in ("20.4121", "23.9423", "0.0107", "25.2532", "0.1712"):
-        assert paper_value in out
-    assert out.count("SUCCEEDED") == 8
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    printed, quoted = printed_tables(done.stdout), printed_tables(readme)
+    assert set(printed) == set(quoted) == set(PAPER_TABLES)
+    for table, paper in PAPER_TABLES.items():
+        for rows in (printed[table], quoted[table]):
+            assert set(rows) == set(paper), (table, sorted(rows))
+            for lambda2, (J2_paper, J2_ours, J_paper, J_ours, status) in rows.items():
+                assert (J2_paper, J_paper) == paper[lambda2], (table, lambda2)
+                assert (J2_ours, J_ours) == pytest.approx(recomputed[table][lambda2], abs=PRINTED), \
+                    (table, lambda2)
+                assert status == "SUCCEEDED", (table, lambda2)
