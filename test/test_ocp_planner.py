@@ -33,7 +33,7 @@ def solve_sweep(planner, name, key, values):
     results, previous = [], None
     for value in values:
         result = planner.solve(example(name, f"{key}={value}").problem, warm_start=previous)
-        assert result.status.has_plan, result.message
+        assert result.status == PlanStatus.SUCCEEDED, result.message
         results.append(result)
         previous = result
     return results
@@ -62,7 +62,7 @@ def test_6_1_with_the_deviation_measure_the_robot_retracts_and_extends_again(pla
 
 def test_optimum_satisfies_the_bvp_at_every_node(planner):
     result = planner.solve(example("6_1_ftl_deviation.yaml").problem)
-    assert result.status.has_plan
+    assert result.status == PlanStatus.SUCCEEDED, result.message
     assert len(result.backbones) == M + 1
     for y, backbone in zip(result.controls, result.backbones):
         cold = planner.model.solve(y)   # stand-alone forward kinematics from its own initial guess
@@ -79,7 +79,7 @@ def test_warm_start_reuses_the_built_solver_and_needs_fewer_iterations(planner):
     cold = planner.solve(example("6_1_ftl_deviation.yaml", "lambda2=100").problem)
     warm = planner.solve(example("6_1_ftl_deviation.yaml", "lambda2=100").problem, warm_start=first)
     assert planner.build_count == builds
-    assert warm.status.has_plan and cold.status.has_plan
+    assert warm.status == cold.status == PlanStatus.SUCCEEDED, (warm.message, cold.message)
     assert warm.iterations < cold.iterations
     assert warm.objective == pytest.approx(cold.objective, rel=1e-6)
 
@@ -117,7 +117,7 @@ def test_one_built_solver_serves_any_ftl_reference():
         problem = example("6_1_ftl_deviation.yaml", *([f"reference_controls={reference}"] if reference
                                                       else [])).problem
         results[name] = fresh.solve(problem)
-        assert results[name].status.has_plan, results[name].message
+        assert results[name].status == PlanStatus.SUCCEEDED, results[name].message
         assert results[name].J2 == pytest.approx(independent.ftl_deviation(
             results[name], fresh.robot, problem.reference_controls, problem.length_unit,
             problem.distance_smoothing), rel=1e-9)
@@ -294,7 +294,7 @@ def test_6_2_tip_follows_the_line_and_keeps_its_tangent_more_so_for_larger_lambd
 
 def test_6_3_tip_stays_at_the_target_while_the_tangent_turns_to_the_target_direction(planner):
     result = planner.solve(example("6_3_reorient.yaml").problem)
-    assert result.status.has_plan, result.message
+    assert result.status == PlanStatus.SUCCEEDED, result.message
     problem = example("6_3_reorient.yaml").problem
     tips = np.array([b.tip_position for b in result.backbones])
     assert np.linalg.norm(tips - problem.target_position, axis=1).max() < 0.006
@@ -309,7 +309,7 @@ def test_tangent_cone_path_constraint_holds_at_every_node(planner):
     free = planner.solve(example("6_3_reorient.yaml").problem)
     coned = planner.solve(example("6_3_reorient.yaml",
                                   "cone={axis: initial_tangent, half_angle_deg: 3.0}").problem)
-    assert coned.status.has_plan, coned.message
+    assert coned.status == PlanStatus.SUCCEEDED, coned.message
     axis = coned.backbones[0].tip_tangent
     assert tip_angles(free, axis).max() > 5.0
     assert tip_angles(coned, axis).max() <= 3.0 + 1e-6

@@ -52,7 +52,9 @@ def test_unguarded_plan_passes_an_unstable_state_the_guarded_one_does_not(planne
     assert unguarded.status == PlanStatus.UNSTABLE, unguarded.message
     assert unguarded.stability_margin < 0 and "margin" in unguarded.message
     guarded = planner.solve(turning_request(planner, 0.12, 0.7, guard=True, delta=delta))
-    assert guarded.status.has_plan, guarded.message
+    # penalty mode: the guarded optimum ends 5-8 mm off the target across the band, the best
+    # stable plan it finds (UNREACHABLE is the contract, not a plan that snaps)
+    assert guarded.status == PlanStatus.UNREACHABLE, guarded.message
     margins, jump = followed_margins(planner, guarded)
     assert jump <= 1e-6
     nodes = np.array([b.stability_margin for b in guarded.backbones])
