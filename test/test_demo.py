@@ -193,8 +193,11 @@ def demo_env():
 
 def demo_args(tmp_path: Path, domain: int, *extra: str) -> list[str]:
     """--short into tmp_path/run on ``domain`` (from the ``demo_domains`` fixture: this xdist
-    worker's, disjoint from the other workers' and from the process tests' ``ros_domain``)."""
-    return ["--short", "--out", str(tmp_path / "run"), "--domain-id", str(domain), *extra]
+    worker's, disjoint from the other workers' and from the process tests' ``ros_domain``), with a
+    request time limit no load reaches (with the planner's 3 s, a loaded machine turned the
+    unreachable target's UNREACHABLE into TIME_LIMIT)."""
+    return ["--short", "--out", str(tmp_path / "run"), "--domain-id", str(domain),
+            "--time-limit", "60", *extra]
 
 
 # ---- a full short run --------------------------------------------------------------------------------
