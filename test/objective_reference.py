@@ -52,14 +52,14 @@ def ftl_curve(robot, y_ftl, s) -> np.ndarray:
     starts = np.concatenate([[0.0], np.cumsum(lengths)])[:n]
     curvatures = segment_curvatures(robot, y_ftl)
     c, si = np.cos(y_ftl[n]), np.sin(y_ftl[n])
-    frames = [np.array([[c, -si, 0, 0], [si, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])]
+    at_starts = [np.array([[c, -si, 0, 0], [si, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])]
     for length, u in zip(lengths[:-1], curvatures[:-1]):
-        frames.append(frames[-1] @ expm(length * _twist(u)))
-    points = []
-    for sj in np.atleast_1d(s):
-        k = int(np.searchsorted(starts, sj, side="right")) - 1
-        points.append((frames[k] @ expm((sj - starts[k]) * _twist(curvatures[k])))[:3, 3])
-    return np.array(points)
+        at_starts.append(at_starts[-1] @ expm(length * _twist(u)))
+    s = np.atleast_1d(np.asarray(s, float))
+    segment = np.searchsorted(starts, s, side="right") - 1
+    twists = np.array([_twist(u) for u in curvatures])[segment]
+    poses = np.array(at_starts)[segment] @ expm((s - starts[segment])[:, None, None] * twists)
+    return poses[:, :3, 3]
 
 
 def ftl_deviation(result, robot, y_ftl, unit, eps) -> float:
