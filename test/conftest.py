@@ -168,6 +168,14 @@ def process_env(ros_domain):
     return env
 
 
+@pytest.fixture
+def ros_localhost(request, monkeypatch, process_env):
+    """The ``ros`` harness, but discoverable by the child processes of ``process_env``."""
+    for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID"):
+        monkeypatch.setenv(key, process_env[key])
+    return request.getfixturevalue("ros")
+
+
 # ---- the command line, in process ---------------------------------------------------------------
 
 @pytest.fixture
@@ -200,7 +208,8 @@ def cli(capsys):
 # overlap with the short in-process tests instead of forming the tail; on a fresh clone the two
 # first colcon builds (40-70 s each) run on two workers at once instead of one after the other.
 LONGEST_FIRST = ("test_colcon_build.py", "test_demo.py", "test_bag_cycle.py",
-                 "test_nodes_processes.py", "test_ocp_cli.py", "test_kinematics_reference.py")
+                 "test_nodes_processes.py", "test_restarts.py", "test_two_hosts.py",
+                 "test_ocp_cli.py", "test_kinematics_reference.py")
 
 
 def pytest_collection_modifyitems(items):

@@ -24,14 +24,6 @@ PAYLOAD = 900            # bytes per message: several messages per 4 KiB chunk
 CHUNK_SIZE = 4096
 
 
-@pytest.fixture
-def ros_localhost(request, monkeypatch, process_env):
-    """The ``ros`` harness, but discoverable by the child processes of ``process_env``."""
-    for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID"):
-        monkeypatch.setenv(key, process_env[key])
-    return request.getfixturevalue("ros")
-
-
 def start_recorder(bag, env, log_path, topics=(TOPIC,), **params):
     """recorder_node (the installed launcher) recording ``topics`` into ``bag``."""
     include = ",".join(f"'^{t}$'" for t in topics)

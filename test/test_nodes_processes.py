@@ -50,11 +50,14 @@ def test_bag_nodes_answer_help_without_starting(executable, parameter, process_e
     assert list(tmp_path.iterdir()) == [], "--help started recording"
 
 
-def start(executable: str, env: dict, log: Path, *ros_args: str) -> subprocess.Popen:
-    """The installed launcher with the package's config file, in its own process group."""
-    params = Path(get_package_share_directory(PACKAGE)) / "config" / f"{executable.split('_')[0]}.yaml"
-    return subprocess.Popen([str(ros2_run_executable(PACKAGE, executable)), "--ros-args",
-                             "--params-file", str(params), *ros_args],
+def start(executable: str, env: dict, log: Path, *ros_args: str,
+          prefix: tuple[str, ...] = ()) -> subprocess.Popen:
+    """The installed launcher with the package's config file (if it has one), in its own process
+    group; after ``prefix`` if given (e.g. ``ip netns exec NAME``, which execs the launcher)."""
+    config = Path(get_package_share_directory(PACKAGE)) / "config" / f"{executable.split('_')[0]}.yaml"
+    params = ("--params-file", str(config)) if config.is_file() else ()
+    return subprocess.Popen([*prefix, str(ros2_run_executable(PACKAGE, executable)), "--ros-args",
+                             *params, *ros_args],
                             env=env, stdout=log.open("w"), stderr=subprocess.STDOUT,
                             start_new_session=True)
 
