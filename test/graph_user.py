@@ -11,11 +11,17 @@ so the current count cannot tell the restarted planner's match from the dead one
 
 from __future__ import annotations
 
+import argparse
+import json
+import sys
+import time
 from collections.abc import Callable
 
 import numpy as np
+import rclpy
 from geometry_msgs.msg import PoseStamped
 from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
@@ -27,9 +33,9 @@ FRAME = "ctcr_base"
 TARGET_6_1 = (-0.04, 0.0, 0.10)   # m, paper section 6.1's r_tar
 FINAL_STATES = (ExecutionStatus.STATE_SUCCEEDED, ExecutionStatus.STATE_ABORTED,
                 ExecutionStatus.STATE_REJECTED)
-# Everything each topic delivers, with the latched history of its writer (compatible with every
-# writer of the contract: a transient_local reader matches transient_local writers only, and
-# joint_states' is volatile).
+# Every message of a topic, for latched topics with the writer's history (a transient_local
+# reader matches transient_local writers only, so the streams joint_states and tip_pose are read
+# volatile).
 KEEP_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 STREAM = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
@@ -125,13 +131,6 @@ def main(argv=None) -> int:
     ``--matches`` subscriptions (the planner and a recorder) and a joint state has come, plan to
     paper 6.1's target from the sim's state and wait for the execution's end. Prints the result
     and the final execution status as JSON; exit status 0 if the execution succeeded."""
-    import argparse
-    import json
-    import time
-
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
     parser = argparse.ArgumentParser(description=main.__doc__)
     parser.add_argument("--request-id", default="graph-user")
     parser.add_argument("--matches", type=int, default=1)
@@ -166,5 +165,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    import sys
     sys.exit(main())

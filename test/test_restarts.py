@@ -29,11 +29,12 @@ from ctcr_planner.bag.reader import Bag, BagError
 from ctcr_planner.config import config_dir
 from ctcr_planner.model.joints import controls_to_joints
 from ctcr_planner.msg import ExecutionStatus, RecordingStatus
+from ctcr_planner.nodes.sim_node import REACHED_TOLERANCE as REACHED
 
 N_TUBES = 3
 SIM_ARGS = ("-p", "rate_hz:=100.0")
-# m = 4 and a 0.5 s trajectory: a cycle takes about a second. A request waits for the (first)
-# joint state of a planner that has just started as long as the test would.
+# m = 4 and a 0.5 s trajectory: a cycle takes about a second. The first request of a planner that
+# has just started waits up to 60 s (the parameter's maximum) for its first joint state.
 PLANNER_ARGS = ("-p", "intervals:=4", "-p", "trajectory_duration:=0.5",
                 "-p", "state_timeout:=60.0")
 HOLD = 30                  # joint states the sim publishes while no planner runs
@@ -41,7 +42,6 @@ HOLD = 30                  # joint states the sim publishes while no planner run
 # but with the stability guard's fixed node-0 states IPOPT finds too few degrees of freedom and
 # relaxes fixed bounds by its bound_relax_factor (1e-8 relative; seen: 8e-11)
 START_TOLERANCE = 1e-7
-REACHED = 1e-6             # [m, rad] sim_node's REACHED_TOLERANCE
 
 
 class Nodes:
@@ -101,6 +101,9 @@ def configured_initial_joints() -> np.ndarray:
 
 def test_a_killed_and_restarted_planner_plans_from_the_state_the_sim_held(ros_localhost,
                                                                           process_env, tmp_path):
+    """A plan executed, then SIGKILL to the planner: the sim goes on publishing the state where
+    the plan ended, at rest. A new planner plans from exactly that state (its first point), and
+    the sim executes the plan to its end."""
     with Nodes(ros_localhost, process_env, tmp_path) as nodes:
         user = nodes.user()
         nodes.start("sim_node", *SIM_ARGS)

@@ -23,6 +23,7 @@ from pathlib import Path
 import pytest
 from graph_user import stamp_ns
 from test_nodes_processes import CYCLE_TIMEOUT, start, stop
+from test_restarts import PLANNER_ARGS, SIM_ARGS
 
 from ctcr_planner.bag.reader import Bag, BagError
 from ctcr_planner.msg import ExecutionStatus, PlanResult
@@ -98,13 +99,11 @@ def test_plan_execute_record_cycle_across_two_hosts(hosts, process_env, tmp_path
     env = subnet_discovery(process_env)
     bag = tmp_path / "two_hosts"
     include = ",".join(f"'^{topic}$'" for topic in RECORDED)
-    nodes = [start("sim_node", env, tmp_path / "sim.log", "-p", "rate_hz:=100.0",
-                   prefix=hosts.exec_prefix(1)),
+    nodes = [start("sim_node", env, tmp_path / "sim.log", *SIM_ARGS, prefix=hosts.exec_prefix(1)),
              start("recorder_node", env, tmp_path / "recorder.log", "-p", f"bag:={bag}",
                    "-p", f"include:=[{include}]", "-p", "discovery_period:=0.1",
                    "-p", "flush_period:=0.1", prefix=hosts.exec_prefix(1)),
-             start("planner_node", env, tmp_path / "planner.log", "-p", "intervals:=4",
-                   "-p", "trajectory_duration:=0.5", "-p", "state_timeout:=60.0",
+             start("planner_node", env, tmp_path / "planner.log", *PLANNER_ARGS,
                    prefix=hosts.exec_prefix(0))]
     received_before = [hosts.received_bytes(host) for host in (0, 1)]
     try:
