@@ -514,7 +514,8 @@ def joint_state(controls, names=None) -> JointState:
 
 
 def test_the_initial_condition_is_the_last_good_joint_state(ros):
-    graph = Graph(ros, sim=False, planner=[Parameter("state_timeout", value=0.3)])
+    graph = Graph(ros, sim=False, planner=[Parameter("state_timeout", value=0.3),
+                                           Parameter("state_max_age", value=0.0)])   # any age
     joint_pub = graph.user.create_publisher(JointState, "joint_states", QOS["joint_states"])
     assert ros.wait_for_subscribers(joint_pub)
     nan_state = joint_state(PAPER_INITIAL_CONTROLS)
@@ -531,6 +532,29 @@ def test_the_initial_condition_is_the_last_good_joint_state(ros):
     joint_pub.publish(joint_state(start))
     assert ros.spin_until(lambda: graph.planner._joint_controls is not None)
     graph.publish("target_pose", pose(TARGET_6_1))
+    result = graph.next_result()
+    assert result.status == PlanResult.STATUS_SUCCEEDED, result.message
+    first = result.points[0]
+    np.testing.assert_allclose(np.concatenate([first.segment_lengths, first.rotations]), start,
+                               atol=1e-12)
+
+
+def test_a_joint_state_older_than_state_max_age_is_not_planned_from(ros):
+    """The state of a driver that stopped (a sim killed and restarting) is not used: a request
+    waits for a newer state and is planned from it."""
+    max_age = 0.2
+    graph = Graph(ros, sim=False, planner=[Parameter("state_timeout", value=30.0),
+                                           Parameter("state_max_age", value=max_age)])
+    joint_pub = graph.user.create_publisher(JointState, "joint_states", QOS["joint_states"])
+    assert ros.wait_for_subscribers(joint_pub)
+    joint_pub.publish(joint_state(PAPER_INITIAL_CONTROLS))
+    graph.wait_for_joint_state()
+    ros.spin_for(1.5 * max_age)
+    graph.publish("target_pose", pose(TARGET_6_1))
+    assert ros.spin_until(lambda: graph.planner._awaiting is not None), \
+        f"planned from the old state: {graph.received['plan_result']}"
+    start = np.array(PAPER_INITIAL_CONTROLS) + [0.0, 0.0, 0.005, 0.0, 0.0, 0.1]
+    joint_pub.publish(joint_state(start))
     result = graph.next_result()
     assert result.status == PlanResult.STATUS_SUCCEEDED, result.message
     first = result.points[0]

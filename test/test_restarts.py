@@ -33,10 +33,11 @@ from ctcr_planner.nodes.sim_node import REACHED_TOLERANCE as REACHED
 
 N_TUBES = 3
 SIM_ARGS = ("-p", "rate_hz:=100.0")
-# m = 4 and a 0.5 s trajectory: a cycle takes about a second. The first request of a planner that
-# has just started waits up to 60 s (the parameter's maximum) for its first joint state.
+# m = 4 and a 0.5 s trajectory: a cycle takes about a second. A request waits up to 60 s (the
+# parameter's maximum) for a joint state when the planner has none younger than STATE_MAX_AGE.
+STATE_MAX_AGE = 0.5   # s
 PLANNER_ARGS = ("-p", "intervals:=4", "-p", "trajectory_duration:=0.5",
-                "-p", "state_timeout:=60.0")
+                "-p", "state_timeout:=60.0", "-p", f"state_max_age:={STATE_MAX_AGE}")
 HOLD = 30                  # joint states the sim publishes while no planner runs
 # [m, rad] a plan's first point against the joint state it starts from: y(0) is a fixed variable,
 # but with the stability guard's fixed node-0 states IPOPT finds too few degrees of freedom and
@@ -136,8 +137,9 @@ def test_a_killed_and_restarted_planner_plans_from_the_state_the_sim_held(ros_lo
 def test_a_restarted_sim_ignores_the_latched_plan_and_starts_from_its_initial_state(
         ros_localhost, process_env, tmp_path):
     """The planner's last trajectory is latched (transient_local); the restarted sim subscribes
-    volatile, so it never sees it: it holds its configured initial state until a new plan, which
-    the planner makes from that state and the sim executes."""
+    volatile, so it never sees it: it holds its configured initial state until a new plan. That
+    plan is requested while the new sim starts, once the old sim's last state is older than
+    state_max_age: it waits for the new sim's first state, is planned from it and executed."""
     initial = configured_initial_joints()
     with Nodes(ros_localhost, process_env, tmp_path) as nodes:
         user = nodes.user()
@@ -146,13 +148,13 @@ def test_a_restarted_sim_ignores_the_latched_plan_and_starts_from_its_initial_st
         _, latched = user.plan("before-restart", TARGET_6_1)
         assert user.execution(latched).state == ExecutionStatus.STATE_SUCCEEDED
         restarted = nodes.kill(sim)
+        ros_localhost.spin_for(STATE_MAX_AGE)   # the planner's state (the old sim's) is stale now
         nodes.start("sim_node", *SIM_ARGS)
-        np.testing.assert_array_equal(positions(user.joint_state_after(restarted)), initial)
-
         _, new = user.plan("after-restart", TARGET_6_1)
         np.testing.assert_allclose(positions(new.points[0]), initial, atol=START_TOLERANCE, rtol=0)
         done = user.execution(new)
         assert done.state == ExecutionStatus.STATE_SUCCEEDED, (done.message, nodes.log_text())
+        np.testing.assert_array_equal(positions(user.joint_state_after(restarted)), initial)
 
     statuses = [s for s in user.statuses if stamp_ns(s.header.stamp) > restarted]
     stale = stamp_ns(latched.header.stamp)

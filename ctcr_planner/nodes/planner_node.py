@@ -6,8 +6,9 @@ the tip path over pseudo-time, last pose = final target; tangents below),
 ``plan_request`` (PlanRequest, full control) and the ``compute_plan`` service (ComputePlan, the
 same planner answered synchronously). Topic requests take weights, mode, m and limits from the
 parameters; lambda1 (path tracking) applies to target_path requests only. The initial condition
-of every plan is the latest ``joint_states`` (joint convention of ctcr_planner.model.joints)
-unless a PlanRequest gives initial_controls; without either the request is INVALID_REQUEST.
+of every plan is the latest ``joint_states`` (joint convention of ctcr_planner.model.joints), if
+at most state_max_age old, unless a PlanRequest gives initial_controls; a request without either
+waits for a joint state up to state_timeout, then is INVALID_REQUEST.
 
 For ``target_path`` the poses' z axes are the path tangents n_path(t) of J1's tangent term when
 lambda_orientation > 0 (its weight); with lambda_orientation = 0 the path is position only and its
@@ -113,6 +114,9 @@ PARAMETERS = (
     ParamSpec("state_timeout", 2.0,
               "how long a request waits for the first joint_states before it is rejected [s]",
               (0.0, 60.0)),
+    ParamSpec("state_max_age", 1.0,
+              "a joint state received longer ago [s] is not used (its driver stopped or restarts): "
+              "a request waits for a newer one as for the first; 0: any age", (0.0, 3600.0)),
     ParamSpec("trajectory_duration", 5.0,
               "duration of the published trajectory: time_from_start = t * duration [s]",
               (0.01, 3600.0)),
@@ -183,6 +187,7 @@ class PlannerNode(Node):
         declare_parameters(self, PARAMETERS[1:])
         self._planners: dict[int, Planner] = {}
         self._joint_controls: np.ndarray | None = None
+        self._joint_received = 0.0   # time.monotonic() when _joint_controls came
         self._ids = itertools.count(1)
         self._lock = threading.Condition()
         self._pending: PlanJob | None = None
@@ -247,6 +252,7 @@ class PlannerNode(Node):
             self.get_logger().warning(f"joint_states ignored: {exc}", throttle_duration_sec=5.0)
             return
         self._joint_controls = joints_to_controls(joints, self.n_tubes)
+        self._joint_received = time.monotonic()
         if self._awaiting is not None:
             self._retry_awaiting()
 
@@ -358,12 +364,20 @@ class PlannerNode(Node):
         if self._awaiting is not None:
             request, unsolved = self._awaiting
             waited = time.monotonic() - unsolved.received
-            if self._joint_controls is not None or waited >= self._parameter("state_timeout"):
+            if self._current_state() is not None or waited >= self._parameter("state_timeout"):
                 self._awaiting = None
                 self._accept(request, unsolved)
         if self._awaiting is None and self._state_timer is not None:
             self.destroy_timer(self._state_timer)
             self._state_timer = None
+
+    def _current_state(self) -> np.ndarray | None:
+        """The latest joint state (as controls), None before the first or once it is older than
+        state_max_age (a sim that was killed: a restarted one starts elsewhere)."""
+        max_age = self._parameter("state_max_age")
+        if max_age and time.monotonic() - self._joint_received > max_age:
+            return None
+        return self._joint_controls
 
     def _job(self, request: PlanRequest, request_id: str, received: float) -> PlanJob:
         """The validated job of a request; raises InvalidProblem with the reason."""
@@ -377,14 +391,15 @@ class PlannerNode(Node):
         if request.path.poses and request.path.header.frame_id not in ("", frame):
             raise InvalidProblem(f"path frame {request.path.header.frame_id!r} is not {frame!r}")
         _check_request_fields(request, frame)
-        if len(request.initial_controls) == 0 and self._joint_controls is None:
+        state = self._current_state()
+        if len(request.initial_controls) == 0 and state is None:
             timeout = self._parameter("state_timeout")
             if time.monotonic() - received < timeout:
                 raise _AwaitingState()
             raise InvalidProblem(f"no initial condition: no joint_states within state_timeout = "
                                  f"{timeout:g} s and the request gives no initial_controls")
         problem = problem_from_request(
-            request, request_id, initial_controls=self._joint_controls,
+            request, request_id, initial_controls=state,
             reference_controls=array_parameter(self, "reference_controls") or None,
             position_tolerance=self._parameter("position_tolerance"),
             length_unit=self._parameter("length_unit"),
