@@ -290,9 +290,10 @@ class KinematicsModel:
         candidates = [b for b in found if b.stable] or ([first] if first is not None else found)
         if not candidates:
             raise KinematicsError(
-                f"forward kinematics did not converge for y = {y.tolist()} (from the guess and "
-                f"from {self._n_starts} starts in beta(0), at most {self.max_iter} Newton steps "
-                "each); the configuration may be close to an elastic instability (snapping)")
+                f"forward kinematics did not converge for y = {y.tolist()} (from the guess and from "
+                f"{self._starts_per_axis ** (self.n_tubes - 1)} starts in beta(0), at most "
+                f"{self.max_iter} Newton steps each); the configuration may be close to an elastic "
+                "instability (snapping)")
         return min(candidates, key=lambda b: np.linalg.norm(self.beta0(b) - guess))
 
     def equilibria(self, y) -> list[Backbone]:
@@ -321,10 +322,6 @@ class KinematicsModel:
         """Grid points per beta_i(0) of :meth:`equilibria` (odd: beta(0) = 0 is one of them)."""
         return {1: 1, 2: 33, 3: 11}.get(self.n_tubes, 5)
 
-    @property
-    def _n_starts(self) -> int:
-        return self._starts_per_axis ** (self.n_tubes - 1)
-
     @functools.lru_cache(maxsize=4)
     def _fk_map(self, m: int) -> ca.Function:
         """``_fk`` evaluated for m starts in one call."""
@@ -344,6 +341,11 @@ class KinematicsModel:
         if X0.shape != (self.nx, self.n_nodes) or not np.all(np.isfinite(X0)):
             raise KinematicsError(f"X0 must be finite with shape {(self.nx, self.n_nodes)}")
         return X0[7 + nb:, 0]
+
+    def newton(self, y, beta0) -> Backbone | None:
+        """The equilibrium Newton converges to from exactly ``beta0`` (no search, no stability
+        check: it may be unstable or on another branch), or None (model/continuation.py)."""
+        return self._solve_from(self._check_controls(y), self._beta0_guess(None, beta0)[:, None])[0]
 
     def _solve_from(self, y, starts) -> list:
         """Newton from each column of ``starts`` ((N-1) x m) in one CasADi call: the Backbone
