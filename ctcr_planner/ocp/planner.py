@@ -60,8 +60,9 @@ Stability (issue 16; ``PlanProblem.stability_guard``, on by default): three part
   (forward kinematics from ``PlanProblem.initial_beta0`` if given, else the stable branch).
 * Continuation check (:meth:`Planner._continuation_check`): after verification the interpolated
   controls are followed with ``continuation_substeps`` warm-started forward-kinematics steps per
-  interval; each must converge, keep margin >= delta / 2 and arrive at the next node's state
-  (within ``continuation_tolerance``). The NLP nodes' own margins (from the NLP states, so an
+  interval, halved where the branch is steep (``model.continuation.follow``); they must converge,
+  stay on the stable branch (no snap, also where the next node's equilibrium is unique), keep
+  margin >= delta / 2 and arrive at the next node's state (within ``continuation_tolerance``). The NLP nodes' own margins (from the NLP states, so an
   unstable node state is seen even where the FK would switch branches) must be >= delta / 2 too.
   Failing that, the result is UNSTABLE. Without the guard the check still runs with threshold 0
   (a plan that leaves the stable branch is never SUCCEEDED). ``PlanResult.stability_margin``
@@ -84,6 +85,7 @@ import casadi as ca
 import numpy as np
 
 from ctcr_planner.model import KinematicsError, KinematicsModel, Robot, shared_model
+from ctcr_planner.model.continuation import follow
 from ctcr_planner.model.equations import directors
 from ctcr_planner.model.ftl import nearest_follow_the_leader
 
@@ -654,22 +656,25 @@ class Planner:
         """Follow the piecewise-linear controls between the nodes with warm-started forward
         kinematics, ``continuation_substeps`` steps per interval (module docstring, Stability).
         Returns (why it fails or '', the minimum margin of the steps)."""
-        steps, lowest = self.options.continuation_substeps, np.inf
-        Y, backbones = result.controls, result.backbones
+        lowest, Y, backbones, t = np.inf, result.controls, result.backbones, result.times
         for k in range(len(Y) - 1):
-            X = backbones[k].X
-            for j in range(1, steps + 1):
-                y = Y[k] + (j / steps) * (Y[k + 1] - Y[k])
-                where = f"t = {result.times[k] + (j / steps) * (result.times[k + 1] - result.times[k]):.3f}"
-                try:
-                    backbone = self.model.solve(y, X0=X)
-                except KinematicsError as exc:
-                    return f"continuation step at {where} did not converge ({exc})", lowest
-                lowest = min(lowest, backbone.stability_margin)
-                if not backbone.stability_margin >= threshold:
-                    return (f"continuation step at {where} has stability margin "
-                            f"{backbone.stability_margin:.4g} < {threshold:g}"), lowest
-                X = backbone.X
+            try:
+                followed = follow(self.model, backbones[k], Y[k + 1],
+                                  steps=self.options.continuation_substeps)
+            except KinematicsError as exc:
+                return f"continuation from t_{k} did not converge ({exc})", lowest
+            lowest = min(lowest, followed.lowest_margin)
+            start, span = t[k], t[k + 1] - t[k]
+            if followed.snaps:
+                snap = followed.snaps[0]
+                return (f"continuation step at t = {start + snap.fraction * span:.3f} leaves the "
+                        f"stable branch (it ends at margin {snap.before.stability_margin:.3g}): "
+                        f"the robot would snap, its tip by {snap.tip_jump:.3g} m"), lowest
+            low = [j for j, margin in enumerate(followed.margins) if not margin >= threshold]
+            if low:
+                return (f"continuation step at t = {start + followed.fractions[low[0]] * span:.3f} "
+                        f"has stability margin {followed.margins[low[0]]:.4g} < {threshold:g}"), lowest
+            backbone = followed.backbone
             jump = float(np.abs(backbone.r - backbones[k + 1].r).max())
             if not jump <= self.options.continuation_tolerance:
                 return (f"the continuation from t_{k} arrives {jump:.3g} m from the NLP state at "
