@@ -38,8 +38,8 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E
 
 from ctcr_planner.model.joints import controls_to_joints, joint_names  # noqa: E402
 from ctcr_planner.msg import ExecutionStatus  # noqa: E402
-from ctcr_planner.nodes.sim_node import (PAPER_INITIAL_CONTROLS, SimNode,  # noqa: E402
-                                         VelocityProfile, check_trajectory, parse_trajectory)
+from ctcr_planner.nodes.sim_node import PAPER_INITIAL_CONTROLS, SimNode, VelocityProfile  # noqa: E402
+from ctcr_planner.nodes.trajectory_input import check_trajectory, parse_trajectory  # noqa: E402
 from ctcr_planner.nodes.topics import EXECUTED_TRAJECTORY_QOS, QOS  # noqa: E402
 from machine import machine_line  # noqa: E402
 

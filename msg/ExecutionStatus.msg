@@ -23,3 +23,12 @@ float64 progress
 bool clamped
 # Names of the joints that were clamped (empty if none).
 string[] clamped_joints
+# Elastic stability (issue 16; dimensionless). The sim follows the robot's equilibrium by
+# continuation along the joint path; stability_margin is min_s det G of that equilibrium now
+# (1 for uncoupled tubes, 0 at a fold, < 0 unstable; NaN if no equilibrium is known).
+float64 stability_margin
+# Snaps during this trajectory: the stable branch the robot was on ended at a fold and it jumped
+# to another stable equilibrium (each also logged as a warning). 0: none.
+uint32 snap_count
+# The largest tip displacement of those snaps [m]; 0 without snaps.
+float64 snap_tip_jump

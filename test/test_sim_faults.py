@@ -19,10 +19,11 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 import ctcr_planner
 from ctcr_planner.model.joints import controls_to_joints, joint_names
 from ctcr_planner.msg import ExecutionStatus
-from ctcr_planner.nodes import sim_node
-from ctcr_planner.nodes.sim_node import (MAX_TRAVEL, PAPER_INITIAL_CONTROLS, REACHED_TOLERANCE,
-                                         Execution, SimNode, TrajectoryRejected, VelocityProfile,
-                                         check_trajectory, parse_trajectory, parse_uniform_cdr)
+from ctcr_planner.nodes import trajectory_input
+from ctcr_planner.nodes.sim_node import (PAPER_INITIAL_CONTROLS, REACHED_TOLERANCE, Execution,
+                                         SimNode, VelocityProfile)
+from ctcr_planner.nodes.trajectory_input import (MAX_TRAVEL, TrajectoryRejected, check_trajectory,
+                                                 parse_trajectory, parse_uniform_cdr)
 from ctcr_planner.nodes.topics import EXECUTED_TRAJECTORY_QOS, QOS
 
 N_TUBES = 3
@@ -56,12 +57,13 @@ def ramp(joint: str, rate: float, seconds: float, points: int = 2, start=START,
 
 
 class Sim:
-    """sim_node (100 Hz) and a user node recording joint_states and execution_status."""
+    """sim_node (100 Hz; more ``parameters`` if given) and a user node recording joint_states and
+    execution_status."""
 
-    def __init__(self, ros):
+    def __init__(self, ros, parameters=()):
         self.ros = ros
-        self.node = ros.add(SimNode(context=ros.context,
-                                    parameter_overrides=[Parameter("rate_hz", value=100.0)]))
+        self.node = ros.add(SimNode(context=ros.context, parameter_overrides=[
+            Parameter("rate_hz", value=100.0), *parameters]))
         self.user = ros.node("user")
         self.joint_states: list[JointState] = []
         self.statuses: list[ExecutionStatus] = []
@@ -225,7 +227,7 @@ def test_validation_runs_no_python_of_the_package_per_point(monkeypatch):
     def no_deserialisation(*_args):
         raise AssertionError("uniform points deserialised by rclpy")
 
-    monkeypatch.setattr(sim_node, "deserialize_message", no_deserialisation)
+    monkeypatch.setattr(trajectory_input, "deserialize_message", no_deserialisation)
     small, large = slow_ramp(50), slow_ramp(5000)
     small_data, large_data = serialize_message(small), serialize_message(large)
     assert len(parse_trajectory(large_data, N_TUBES)[1]) == 5000

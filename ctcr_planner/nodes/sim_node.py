@@ -1,56 +1,58 @@
 """sim_node: the simulated actuator driver of the concentric tube robot.
 
 It holds the joint state (joint convention of ctcr_planner.model.joints), accepts a
-``planned_trajectory`` (trajectory_msgs/JointTrajectory) at any time, checks it (joint names,
-point sizes, finite values, increasing times, each joint's travel at most MAX_TRAVEL so that the
-state stays finite; otherwise a logged rejection and ExecutionStatus REJECTED; the serialised
-message is read with numpy, so 100,000 points do not stall joint_states) and integrates its commanded joint velocities at a fixed rate ``rate_hz`` from its
-current state, clamped to the length bounds of the robot YAML (a clamp is logged and reported).
+``planned_trajectory`` (trajectory_msgs/JointTrajectory) at any time, checks it
+(:mod:`.trajectory_input`: joint names, point sizes, finite values, increasing times, bounded
+travel; otherwise a logged rejection and ExecutionStatus REJECTED) and integrates its commanded
+joint velocities at a fixed rate ``rate_hz`` from its current state, clamped to the length bounds
+of the robot YAML (a clamp is logged and reported).
 
 Velocity command: piecewise constant (zero-order hold): each point's velocity holds from its
 time until the next point's (the first point's also before it), integrated exactly over every
 step. The planner's trajectories carry at t_k the rate of the interval [t_k, t_{k+1}] (0 at the
 last point), so the joint state passes through every planned point y(t_k) to rounding.
 
-Publishes ``joint_states`` at ``rate_hz``; ``tip_pose``, ``backbone`` markers (forward kinematics
-of ctcr_planner.model) and a periodic ``execution_status`` at ``visualization_rate_hz``; the
-status also on every change (EXECUTING, REJECTED, ABORTED when replaced; at the end SUCCEEDED
-only if every joint is within REACHED_TOLERANCE of the last point, else ABORTED with the
-deviation and its cause, e.g. a clamp).
+Elastic equilibrium (issue 16): the robot's backbone is followed by continuation from the
+initial equilibrium (ctcr_planner.model.continuation: warm-started forward kinematics along the
+joint path), so the sim stays on the stable branch the robot is on. Where that branch ends at a
+fold the robot snaps to another stable equilibrium: a warning names the jump, and the status of
+the trajectory counts it (``snap_count``, the largest tip jump ``snap_tip_jump``) next to the
+current ``stability_margin``.
+
+Publishes ``joint_states`` at ``rate_hz``; ``tip_pose``, ``backbone`` markers and a periodic
+``execution_status`` at ``visualization_rate_hz``; the status also on every change (EXECUTING,
+REJECTED, ABORTED when replaced; at the end SUCCEEDED only if every joint is within
+REACHED_TOLERANCE of the last point, else ABORTED with the deviation and its cause, e.g. a clamp).
 """
 
 from __future__ import annotations
 
-import struct
 from dataclasses import dataclass, field
-from operator import attrgetter
 
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from ctcr_planner.model import KinematicsError, load_robot, shared_model
+from ctcr_planner.model.continuation import Snap, follow
 from ctcr_planner.model.joints import (clamp_joints, controls_to_joints, joint_names,
-                                       joints_to_controls, order_by_name)
+                                       joints_to_controls)
 from ctcr_planner.msg import ExecutionStatus
 
 from .common import (DEFAULT_ROBOT_FILE, ParamSpec, declare_parameters, resolve_robot_file,
                      run_node, usage_text)
 from .markers import robot_markers
 from .topics import EXECUTED_TRAJECTORY_QOS, QOS
+from .trajectory_input import TrajectoryRejected, parse_trajectory
 
 # Paper section 6.1's y(0): L = (0.04, 0.06, 0.05) m (note 10: unit 0.1 m), theta = (0.5, 3.64, 3.84).
 PAPER_INITIAL_CONTROLS = [0.04, 0.06, 0.05, 0.5, 3.64, 3.84]
 START_MISMATCH_WARNING = 1e-3   # [m or rad] first point vs current state
-# [m or rad] the largest travel (integral of |v|) of a joint in one trajectory: beyond it the
-# trajectory is rejected, so the integrated state stays finite (1.7e308 rad/s overflowed to NaN).
-MAX_TRAVEL = 1e6
 # [m or rad] SUCCEEDED: every joint ends within this of the trajectory's last point (the
 # integration passes through the points to rounding; a clamp or a start elsewhere ends farther).
 REACHED_TOLERANCE = 1e-6
@@ -77,15 +79,6 @@ INTERFACES = (
     ("publishes", "backbone", "visualization_msgs/MarkerArray"),
     ("publishes", "execution_status", "ctcr_planner/ExecutionStatus (transient_local)"),
 )
-
-
-class TrajectoryRejected(ValueError):
-    """A JointTrajectory the driver refuses to execute (the message is the reason; ``stamp``: its
-    header stamp when it could be read)."""
-
-    def __init__(self, reason: str, stamp: Time | None = None):
-        super().__init__(reason)
-        self.stamp = stamp
 
 
 @dataclass
@@ -126,215 +119,30 @@ class VelocityProfile:
         return self._antiderivative(t1) - self._antiderivative(t0)
 
 
-def _ordering(names: list[str], n_tubes: int) -> np.ndarray:
-    """Column of each robot joint (y order) in a trajectory with joint names ``names``."""
-    expected = joint_names(n_tubes)
-    unknown = sorted(set(names) - set(expected))
-    if unknown:
-        raise TrajectoryRejected(f"unknown joint names {unknown} (expected {expected})")
-    try:
-        return order_by_name(names, range(len(names)), n_tubes).astype(int)
-    except ValueError as exc:
-        raise TrajectoryRejected(str(exc)) from exc
-
-
-def _check_sizes(position_sizes: np.ndarray, velocity_sizes: np.ndarray, width: int) -> None:
-    """The first point whose positions or velocities are not one per joint name: rejected."""
-    for kind, sizes in (("position", position_sizes), ("velocity", velocity_sizes)):
-        wrong = np.flatnonzero(sizes != width)
-        if wrong.size:
-            i = int(wrong[0])
-            raise TrajectoryRejected(f"point {i}: {width} joint names but {int(sizes[i])} {kind} "
-                                     "values (positions and velocities needed)")
-
-
-def _check_values(order: np.ndarray, times: np.ndarray, positions: np.ndarray,
-                  velocities: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(times, positions, velocities) in the robot's joint order, after the value checks: finite,
-    times >= 0 and increasing, and an integration that stays in range (every joint's travel, the
-    integral of |v| over the execution, at most MAX_TRAVEL: the state stays finite)."""
-    positions, velocities = positions[:, order], velocities[:, order]
-    if not (np.all(np.isfinite(positions)) and np.all(np.isfinite(velocities))):
-        raise TrajectoryRejected("positions or velocities contain NaN or inf")
-    if times[0] < 0:
-        raise TrajectoryRejected(f"time_from_start must be >= 0, got {times[0]} s")
-    steps = np.diff(times)
-    if np.any(steps <= 0):
-        i = int(np.flatnonzero(steps <= 0)[0])
-        raise TrajectoryRejected("time_from_start must increase strictly, got "
-                                 f"{times[i]} s then {times[i + 1]} s at points {i}, {i + 1}")
-    with np.errstate(over="ignore", invalid="ignore"):
-        # the first point's velocity also holds over [0, t_0]; the last one's at t_{P-1} only
-        travel = np.abs(velocities[0]) * times[0] + np.sum(np.abs(velocities[:-1]) * steps[:, None], 0)
-    if not np.all(travel <= MAX_TRAVEL):   # also NaN and inf (overflow)
-        joint = int(np.argmax(np.where(np.isfinite(travel), travel, np.inf)))
-        raise TrajectoryRejected(
-            f"the integration leaves the finite range: {joint_names(len(order) // 2)[joint]} would "
-            f"travel {travel[joint]:.3g} (at most {MAX_TRAVEL:g} m or rad)")
-    return times, positions, velocities
-
-
-def check_trajectory(msg: JointTrajectory, n_tubes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(times (P,), positions (P, 2N), velocities (P, 2N)) in the robot's joint order, or
-    TrajectoryRejected with the reason. Vectorised: no Python code of this package runs per point
-    (100,000 points in well under a second, not 2.9 s)."""
-    names = list(msg.joint_names)
-    order = _ordering(names, n_tubes)
-    points = msg.points
-    if not points:
-        raise TrajectoryRejected("trajectory has no points")
-    count, width = len(points), len(names)
-    position_lists = list(map(_POSITIONS, points))
-    velocity_lists = list(map(_VELOCITIES, points))
-    _check_sizes(np.fromiter(map(len, position_lists), int, count),
-                 np.fromiter(map(len, velocity_lists), int, count), width)
-    durations = list(map(_TIME_FROM_START, points))
-    times = (np.fromiter(map(_SEC, durations), float, count)
-             + np.fromiter(map(_NANOSEC, durations), float, count) * 1e-9)
-    positions = np.frombuffer(b"".join(position_lists), float).reshape(count, width)
-    velocities = np.frombuffer(b"".join(velocity_lists), float).reshape(count, width)
-    return _check_values(order, times, positions, velocities)
-
-
-_POSITIONS, _VELOCITIES = attrgetter("positions"), attrgetter("velocities")
-_TIME_FROM_START, _SEC, _NANOSEC = attrgetter("time_from_start"), attrgetter("sec"), attrgetter("nanosec")
-
-
-# ---- the serialised message (CDR), read without building 100,000 Python points -----------------
-
-def _align(offset, alignment: int):
-    return (offset + alignment - 1) // alignment * alignment
-
-
-def _point_layout(offset: int, counts) -> tuple[list[int], list[int], int, int]:
-    """CDR layout of a JointTrajectoryPoint at body ``offset`` whose four float64 sequences
-    (positions, velocities, accelerations, effort) have ``counts`` elements: (offsets of the
-    counts, offsets of the first elements, offset of time_from_start, end)."""
-    count_offsets, data_offsets = [], []
-    for n in counts:
-        offset = _align(offset, 4)
-        count_offsets.append(offset)
-        offset += 4
-        if n:
-            offset = _align(offset, 8)   # an empty sequence has no padding
-        data_offsets.append(offset)
-        offset += 8 * n
-    offset = _align(offset, 4)
-    return count_offsets, data_offsets, offset, offset + 8
-
-
-def parse_uniform_cdr(data: bytes):
-    """(stamp, joint names, times, positions, velocities) read with numpy from a serialised
-    JointTrajectory (plain CDR, either byte order) whose points all have the sizes of the first
-    one (the planner's and any sane trajectory), or None (another layout: deserialise it)."""
-    if len(data) < 12 or data[0] != 0 or data[1] not in (0, 1):
-        return None
-    order = "<" if data[1] == 1 else ">"
-    body = bytes(data[4:])
-    u32 = struct.Struct(order + "I")
-    sec, nanosec = struct.unpack_from(order + "iI", body, 0)
-    offset = 8 + 4 + u32.unpack_from(body, 8)[0]                 # frame_id
-    offset = _align(offset, 4)
-    names = []
-    name_count = u32.unpack_from(body, offset)[0]
-    offset += 4
-    if name_count > 1000:
-        return None
-    for _ in range(name_count):
-        offset = _align(offset, 4)
-        size = u32.unpack_from(body, offset)[0]
-        names.append(body[offset + 4:offset + 4 + max(size - 1, 0)].decode())
-        offset += 4 + size
-    offset = _align(offset, 4)
-    count = u32.unpack_from(body, offset)[0]
-    offset += 4
-    stamp = Time(sec=sec, nanosec=nanosec)
-    if count == 0:
-        return stamp, names, np.zeros(0), np.zeros((0, len(names))), np.zeros((0, len(names)))
-    counts = [u32.unpack_from(body, offset)[0]]
-    for _ in range(3):   # the first point's sizes (each after the previous sequence)
-        layout = _point_layout(offset, counts + [0] * (4 - len(counts)))
-        counts.append(u32.unpack_from(body, layout[0][len(counts)])[0])
-    if 8 * sum(counts) * count > len(body):
-        return None
-    # A point's layout depends on its offset modulo 8 only; offsets 0 and 4 modulo 8 alternate or
-    # settle after the first point, so points 1, 3, 5, ... and 2, 4, 6, ... are evenly spaced.
-    relative = {phase: _point_layout(phase, counts) for phase in (0, 4)}
-    first = [offset]
-    for _ in range(3):
-        first.append(first[-1] - first[-1] % 8 + relative[first[-1] % 8][3])
-    k = np.arange(count)
-    offsets = np.empty(count, np.int64)
-    offsets[0] = first[0]
-    if count > 1:
-        j = k[1:] - 1
-        offsets[1:] = np.where(j % 2 == 0, first[1], first[2]) + (j // 2) * (first[3] - first[1])
-    phase = offsets % 8
-    base = offsets - phase
-    last = int(base[-1] + relative[int(phase[-1])][3])
-    if last > len(body):
-        return None
-
-    def field(i: int) -> tuple[np.ndarray, np.ndarray]:
-        """(count offsets, data offsets) of sequence i of every point."""
-        return tuple(base + np.where(phase == 0, relative[0][part][i], relative[4][part][i])
-                     for part in (0, 1))
-
-    words = np.frombuffer(body, order + "u4", len(body) // 4)
-    doubles = np.frombuffer(body, order + "f8", len(body) // 8)
-    for i, n in enumerate(counts):
-        if np.any(words[field(i)[0] // 4] != n):
-            return None   # not uniform after all
-    time_offsets = base + np.where(phase == 0, relative[0][2], relative[4][2])
-    times = (words[time_offsets // 4].view(order + "i4").astype(float)
-             + words[time_offsets // 4 + 1].astype(float) * 1e-9)
-
-    def values(i: int) -> np.ndarray:
-        return doubles[field(i)[1][:, None] // 8 + np.arange(counts[i])].astype(float)
-
-    return stamp, names, times, values(0), values(1)
-
-
-def parse_trajectory(data: bytes, n_tubes: int) -> tuple[Time, np.ndarray, np.ndarray, np.ndarray]:
-    """(stamp, times, positions, velocities) of a serialised JointTrajectory, checked like
-    :func:`check_trajectory` (TrajectoryRejected carries the stamp). Uniform points are read with
-    numpy (100,000 in tens of ms); others are deserialised by rclpy (2.6 s for 100,000 points)."""
-    parsed = parse_uniform_cdr(data)
-    if parsed is None:
-        try:
-            msg = deserialize_message(data, JointTrajectory)
-        except Exception as exc:   # noqa: BLE001 (rclpy raises several kinds)
-            raise TrajectoryRejected(f"cannot deserialise the message: {exc}") from exc
-        try:
-            return (msg.header.stamp, *check_trajectory(msg, n_tubes))
-        except TrajectoryRejected as exc:
-            exc.stamp = msg.header.stamp
-            raise
-    stamp, names, times, positions, velocities = parsed
-    try:
-        order = _ordering(names, n_tubes)
-        if not len(times):
-            raise TrajectoryRejected("trajectory has no points")
-        _check_sizes(np.array([positions.shape[1]]), np.array([velocities.shape[1]]), len(names))
-        return (stamp, *_check_values(order, times, positions, velocities))
-    except TrajectoryRejected as exc:
-        exc.stamp = stamp
-        raise
-
 
 @dataclass
 class Execution:
-    """A trajectory being executed: its profile, stamp, sim time elapsed, clamped joints."""
+    """A trajectory being executed: its profile, stamp, sim time elapsed, clamped joints, and
+    the tip jumps [m] of the snaps during it."""
 
     profile: VelocityProfile
     stamp: Time
     final_positions: np.ndarray
     elapsed: float = 0.0
     clamped: set = field(default_factory=set)
+    snap_jumps: list = field(default_factory=list)
 
     @property
     def progress(self) -> float:
         return 1.0 if self.profile.duration == 0 else min(self.elapsed / self.profile.duration, 1.0)
+
+    @property
+    def snap_summary(self) -> str:
+        """'' without snaps, else their number and the largest tip jump."""
+        if not self.snap_jumps:
+            return ""
+        return (f"the robot snapped {len(self.snap_jumps)} time(s), largest tip jump "
+                f"{max(self.snap_jumps):.3g} m")
 
 
 class SimNode(Node):
@@ -352,7 +160,8 @@ class SimNode(Node):
         self.joints = self._initial_joints(value("initial_controls"))
         self.velocities = np.zeros(2 * self.n_tubes)
         self.execution: Execution | None = None
-        self._backbone = None   # forward kinematics of the last visualised joint state
+        self._backbone = None   # the equilibrium followed to the joint state (continuation)
+        self._follow(None)
 
         self._joint_pub = self.create_publisher(JointState, "joint_states", QOS["joint_states"])
         self._tip_pub = self.create_publisher(PoseStamped, "tip_pose", QOS["tip_pose"])
@@ -393,8 +202,9 @@ class SimNode(Node):
                                  stamp=exc.stamp)
             return
         if self.execution is not None:
-            self._publish_status(ExecutionStatus.STATE_ABORTED, "replaced by a newer trajectory",
-                                 self.execution)
+            summary = self.execution.snap_summary
+            self._publish_status(ExecutionStatus.STATE_ABORTED, "replaced by a newer trajectory"
+                                 + (f"; {summary}" if summary else ""), self.execution)
         start_error = np.abs(positions[0] - self.joints).max()
         if start_error > START_MISMATCH_WARNING:
             self.get_logger().warning(
@@ -446,18 +256,20 @@ class SimNode(Node):
         naming the farthest joint (a clamp, or a trajectory that did not start here)."""
         self.execution = None
         self.velocities = np.zeros(2 * self.n_tubes)
+        self._follow(execution)
+        snaps = f" ({execution.snap_summary})" if execution.snap_jumps else ""
         deviation = np.abs(self.joints - execution.final_positions)
         error = float(deviation.max())
         if error <= REACHED_TOLERANCE:
-            message = f"trajectory completed; max deviation from its last point {error:.3g}"
-            self.get_logger().info(message)
+            message = f"trajectory completed{snaps}; max deviation from its last point {error:.3g}"
+            (self.get_logger().warning if snaps else self.get_logger().info)(message)
             self._publish_status(ExecutionStatus.STATE_SUCCEEDED, message, execution)
             return
         joint = joint_names(self.n_tubes)[int(np.argmax(deviation))]
         cause = (f"clamped {sorted(execution.clamped)}" if execution.clamped
                  else "it did not start at the current state")
         message = (f"trajectory ended {error:.3g} away from its last point ({joint}; {cause}): "
-                   f"not reached (tolerance {REACHED_TOLERANCE:g})")
+                   f"not reached (tolerance {REACHED_TOLERANCE:g}){snaps}")
         self.get_logger().warning(message)
         self._publish_status(ExecutionStatus.STATE_ABORTED, message, execution)
 
@@ -468,26 +280,32 @@ class SimNode(Node):
 
     def _publish_status(self, state: int, message: str, execution: Execution | None = None,
                         stamp: Time | None = None) -> None:
-        """ExecutionStatus of ``execution`` (progress, clamps), or of the trajectory ``stamp``."""
-        status = ExecutionStatus(header=self._header(), state=state, message=message)
+        """ExecutionStatus of ``execution`` (progress, clamps, snaps), or of the trajectory
+        ``stamp``; the stability margin of the equilibrium followed to the current state."""
+        self._follow(execution)
+        status = ExecutionStatus(header=self._header(), state=state, message=message,
+                                 stability_margin=(float("nan") if self._backbone is None
+                                                   else self._backbone.stability_margin))
         if execution is not None:
             status.trajectory_stamp = execution.stamp
             status.progress = execution.progress
             status.clamped = bool(execution.clamped)
             status.clamped_joints = sorted(execution.clamped)
+            status.snap_count = len(execution.snap_jumps)
+            status.snap_tip_jump = max(execution.snap_jumps, default=0.0)
         elif stamp is not None:
             status.trajectory_stamp = stamp
         self._status_pub.publish(status)
 
     def _visualize(self) -> None:
         """tip_pose and backbone markers of the current state; periodic status while executing."""
-        if self.execution is not None:
-            self._publish_status(ExecutionStatus.STATE_EXECUTING, "executing", self.execution)
-        try:
-            self._backbone = self._forward_kinematics()
-        except KinematicsError as exc:
-            self.get_logger().warning(f"forward kinematics failed: {exc}",
-                                      throttle_duration_sec=5.0)
+        execution = self.execution
+        self._follow(execution)   # first, so that a snap is in this status
+        if execution is not None:
+            summary = execution.snap_summary
+            self._publish_status(ExecutionStatus.STATE_EXECUTING,
+                                 "executing" + (f"; {summary}" if summary else ""), execution)
+        if self._backbone is None:
             return
         header = self._header()
         pose = PoseStamped(header=header)
@@ -499,12 +317,35 @@ class SimNode(Node):
         self._tip_pub.publish(pose)
         self._marker_pub.publish(robot_markers(header, self._backbone, self.n_tubes))
 
-    def _forward_kinematics(self):
+    def _follow(self, execution: Execution | None) -> None:
+        """Follow the equilibrium from the last one to the current joint state by continuation
+        (model.continuation.follow); each snap on the way is logged and counted in ``execution``.
+        Without a last equilibrium (start, or forward kinematics failed): forward kinematics."""
         y = joints_to_controls(self.joints, self.n_tubes)
         if self._backbone is not None and np.array_equal(self._backbone.y, y):
-            return self._backbone
-        warm = None if self._backbone is None else self._backbone.X
-        return self.model.solve(y, warm)
+            return
+        try:
+            if self._backbone is None:
+                self._backbone = self.model.solve(y)
+                return
+            followed = follow(self.model, self._backbone, y)
+        except KinematicsError as exc:
+            self.get_logger().warning(f"forward kinematics failed: {exc}",
+                                      throttle_duration_sec=5.0)
+            return
+        self._backbone = followed.backbone
+        for snap in followed.snaps:
+            self._report_snap(snap, execution)
+
+    def _report_snap(self, snap: Snap, execution: Execution | None) -> None:
+        when = "" if execution is None else f" at t = {execution.elapsed:.3f} s"
+        self.get_logger().warning(
+            f"snap{when}: the stable branch the robot was on ended (stability margin "
+            f"{snap.before.stability_margin:.3g}) at y = {np.round(snap.controls, 4).tolist()}; "
+            f"it jumped to another equilibrium (margin {snap.after.stability_margin:.3g}), the "
+            f"tip by {snap.tip_jump:.3g} m")
+        if execution is not None:
+            execution.snap_jumps.append(snap.tip_jump)
 
 
 def main(args=None) -> int:
