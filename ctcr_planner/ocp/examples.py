@@ -13,19 +13,25 @@ Keys (all optional unless marked)::
     intervals: 10                       # m
     initial_controls: [...]             # required
     reference_controls: [...]           # y_FTL of (13)
-    target_position: [x, y, z] | initial_tip
+    target_controls: [...]              # a configuration whose tip pose the target may name:
+    target_position: [x, y, z] | initial_tip | target_controls_tip
     orientation: none | tangent | full  # M1 as (10) or (11)
-    target_tangent: [...] | initial_tangent
-    target_quaternion: [q1, q2, q3, q4]
+    target_tangent: [...] | initial_tangent | target_controls_tangent
+    target_quaternion: [q1, q2, q3, q4] | target_controls_orientation
     path: {from: initial_tip | [..], to: target | [..]} | target | [[..], ...]   # r_path of (12)
     path_tangent: initial_tangent | [..] | [[..], ...]                          # n_path of (12)
     volume_measure: ftl_deviation | swept_area
     weights: {lambda0: .., lambda1: .., lambda2: .., lambda3: .., lambda: ..}
     cone: {axis: [..] | initial_tangent, half_angle_deg: ..}                    # (16)
     position_tolerance: 0.01            # for UNREACHABLE, in length_unit
+    stability_guard: true               # the elastic-stability guard of issue 16 (default on)
+    stability_margin: 0.05              # its delta (dimensionless, default 0.05)
     paper_table: {caption: .., columns: [lambda2, J2, J], rows: [[..], ...]}    # values to compare
     variants: {lambda2: [0, 50, 100, 200]}   # the weights the paper reports (paper-tables verb)
 
+``initial_tip`` / ``initial_tangent`` and the ``target_controls_*`` names are the tip pose of the
+initial controls and of ``target_controls`` by the loading model's forward kinematics (so that the
+planner's own discretisation reaches such a target exactly; the quaternion normalised).
 ``--set key=value`` overrides (:func:`apply_overrides`) take YAML values; the weight names
 lambda0..lambda3 and lambda address ``weights``.
 """
@@ -41,7 +47,8 @@ import yaml
 from ctcr_planner.config import examples_dir
 from ctcr_planner.model import KinematicsError, KinematicsModel, Robot, load_robot, shared_model
 
-from .problem import InvalidProblem, OrientationMode, PlanProblem, VolumeMeasure, Weights
+from .problem import (DEFAULT_STABILITY_MARGIN, InvalidProblem, OrientationMode, PlanProblem,
+                      VolumeMeasure, Weights)
 
 EXAMPLES_DIR = examples_dir()   # the shipped examples (installed share/ctcr_planner/config/examples)
 WEIGHT_KEYS = {"lambda0": "lambda0", "lambda1": "lambda1", "lambda2": "lambda2",
@@ -112,14 +119,17 @@ def load_example(path, overrides=(), model: KinematicsModel | None = None) -> Ex
         raise InvalidProblem(f"{path.name}: robot {data['robot']}: not valid YAML ({_one_line(exc)})") from exc
     unit = float(data.get("length_unit", 1.0))
     n = robot.n_tubes
-    initial = _controls(data, "initial_controls", n, unit)
     if model is None:
         model = _default_model(robot)
-    try:
-        start = model.solve(initial)
-    except KinematicsError as exc:
-        raise InvalidProblem(f"initial_controls: {exc}") from exc
+    start = _pose(model, data, "initial_controls", n, unit)
+    initial = start.y
     references = {"initial_tip": start.tip_position, "initial_tangent": start.tip_tangent}
+    if data.get("target_controls") is not None:
+        goal = _pose(model, data, "target_controls", n, unit)
+        references.update(target_controls_tip=goal.tip_position,
+                          target_controls_tangent=goal.tip_tangent,
+                          target_controls_orientation=goal.tip_quaternion
+                          / np.linalg.norm(goal.tip_quaternion))
     target = _point(data.get("target_position", "initial_tip"), unit, references)
     references["target"] = target
     orientation = OrientationMode[str(data.get("orientation", "none")).upper()]
@@ -134,7 +144,7 @@ def load_example(path, overrides=(), model: KinematicsModel | None = None) -> Ex
         weights=Weights(**{WEIGHT_KEYS[k]: float(v) for k, v in weights.items()}),
         orientation_mode=orientation,
         target_tangent=_direction(data.get("target_tangent"), references),
-        target_quaternion=_optional_array(data.get("target_quaternion")),
+        target_quaternion=_reference_or_array(data.get("target_quaternion"), references),
         path_positions=_path(data.get("path"), unit, references),
         path_tangents=_directions(data.get("path_tangent"), references),
         volume_measure=VolumeMeasure[str(data.get("volume_measure", "ftl_deviation")).upper()],
@@ -144,6 +154,8 @@ def load_example(path, overrides=(), model: KinematicsModel | None = None) -> Ex
         cone_half_angle=float(np.radians(cone.get("half_angle_deg", 0.0))),
         length_unit=unit,
         position_tolerance=float(data.get("position_tolerance", 1e-3 / unit)) * unit,
+        stability_guard=bool(data.get("stability_guard", True)),
+        stability_margin=float(data.get("stability_margin", DEFAULT_STABILITY_MARGIN)),
         request_id=path.stem)
     return Example(path.stem, robot, int(data.get("intervals", 10)), problem, data)
 
@@ -155,6 +167,14 @@ def _default_model(robot: Robot) -> KinematicsModel:
     options = PlannerOptions()
     return shared_model(robot, intervals_per_segment=options.intervals_per_segment,
                         substeps=options.substeps)
+
+
+def _pose(model: KinematicsModel, data: dict, key: str, n: int, unit: float):
+    """The equilibrium (forward kinematics) of the controls ``data[key]``; InvalidProblem if none."""
+    try:
+        return model.solve(_controls(data, key, n, unit))
+    except KinematicsError as exc:
+        raise InvalidProblem(f"{key}: {exc}") from exc
 
 
 def _one_line(exc: Exception) -> str:
@@ -175,6 +195,10 @@ def _controls(data: dict, key: str, n: int, unit: float) -> np.ndarray:
 
 def _optional_array(value):
     return None if value is None else np.asarray(value, float)
+
+
+def _reference_or_array(value, references: dict):
+    return np.asarray(references[value], float) if isinstance(value, str) else _optional_array(value)
 
 
 def _point(value, unit: float, references: dict) -> np.ndarray:
