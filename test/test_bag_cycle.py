@@ -20,7 +20,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from ctcr_planner.__main__ import main as cli
 from ctcr_planner.bag.cli import default_robot_file
-from ctcr_planner.bag.plots import load_plan, tangent_target, tip_tangent_angles
+from ctcr_planner.bag.plots import load_plan, plan_margins, tangent_target, tip_tangent_angles
 from ctcr_planner.bag.reader import Bag
 from ctcr_planner.bag.recorder import BagRecorder
 from ctcr_planner.bag.replay import BagReplayer
@@ -213,12 +213,28 @@ def test_tangent_angle_of_the_figure_ends_at_the_planners_tip_tangent_error(cycl
     assert angles[0] > angles[-1] + 0.1   # the plan turns the tip towards the target
 
 
+def test_the_margins_the_sim_reported_follow_the_plans_margins(cycle):
+    """The execution_status of the executed plan carries the simulator's stability margin at its
+    progress t; the margin figure's continuation of the planned controls agrees with it."""
+    bag, _, result = cycle
+    data = load_plan(Bag(bag))
+    margins = plan_margins(data.result, default_robot_file())
+    executed = [s for s in data.executed if s.state == ExecutionStatus.STATE_EXECUTING]
+    assert len(executed) >= 3 and result.stability_margin > 0
+    for status in executed:
+        expected = np.interp(status.progress, margins.step_t, margins.steps,
+                             left=margins.nodes[0])
+        assert status.stability_margin == pytest.approx(expected, abs=0.01), status.progress
+    assert min(margins.nodes) == pytest.approx(result.stability_margin, abs=0.01)
+
+
 def test_plot_verb_writes_the_papers_figures_from_the_cycle_bag(cycle, tmp_path, capsys):
     import matplotlib.image
 
     bag, _, _ = cycle
     assert cli(["plot", str(bag), "-o", str(tmp_path)]) == 0
-    names = {"backbone_evolution.png", "controls.png", "tip_tangent_angle.png"}
+    names = {"backbone_evolution.png", "controls.png", "tip_tangent_angle.png",
+             "stability_margin.png"}
     assert {p.name for p in tmp_path.glob("*.png")} == names
     assert set(capsys.readouterr().out.split()) == {str(tmp_path / n) for n in names}
     for name in names:

@@ -1,16 +1,20 @@
 """Figures from a bag, after the paper's: the backbone evolution (Fig. 2a), the controls y(t)
-(Fig. 2b) and the tip tangent angle to its target over pseudo-time (Fig. 3b). matplotlib, Agg.
+(Fig. 2b) and the tip tangent angle to its target over pseudo-time (Fig. 3b); and the elastic
+stability margin along the plan (issue 16). matplotlib, Agg.
 
 The plan shown is the last ``plan_result`` with a plan (SUCCEEDED or UNREACHABLE: not a
 TIME_LIMIT iterate, whose controls would sit next to an earlier plan's markers); its
 ``plan_request`` (same request_id) gives the tangent target. The backbone figure uses the ``planned_backbone`` markers
 (doc/ARCHITECTURE.md conventions); the tangent angle needs the tip tangent at every time node,
-computed with the model's forward kinematics from the planned controls.
+computed with the model's forward kinematics from the planned controls. The margin figure
+follows the planned controls by continuation from the equilibrium at y(0) (as sim_node does:
+model/continuation.py) and adds the margins the simulator reported in ``execution_status`` while
+executing the plan's ``planned_trajectory``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +23,7 @@ from .reader import Bag, BagError
 
 PLAN_RESULT, PLAN_REQUEST = "/plan_result", "/plan_request"
 PLANNED_BACKBONE, TARGET_POSE = "/planned_backbone", "/target_pose"
+PLANNED_TRAJECTORY, EXECUTION_STATUS = "/planned_trajectory", "/execution_status"
 DPI = 200
 
 
@@ -30,6 +35,19 @@ class PlanData:
     request: object = None       # ctcr_planner/PlanRequest
     backbone: object = None      # visualization_msgs/MarkerArray
     target_pose: object = None   # geometry_msgs/PoseStamped
+    executed: list = field(default_factory=list)   # ctcr_planner/ExecutionStatus of the last trajectory
+
+
+@dataclass
+class MarginsAlongPlan:
+    """Stability margins of a plan followed by continuation: at the nodes (t (m+1,), nodes),
+    at the continuation steps (step_t, steps), and the t of any snap."""
+
+    t: np.ndarray
+    nodes: np.ndarray
+    step_t: np.ndarray
+    steps: np.ndarray
+    snap_t: np.ndarray
 
 
 def load_plan(bag: Bag) -> PlanData:
@@ -39,9 +57,9 @@ def load_plan(bag: Bag) -> PlanData:
 
     with_plan = {int(status) for status in PlanStatus if status.has_plan}
     data = PlanData()
-    requests = {}
-    topics = [t for t in (PLAN_RESULT, PLAN_REQUEST, PLANNED_BACKBONE, TARGET_POSE)
-              if t in bag.topics]
+    requests, trajectory, statuses = {}, None, []
+    topics = [t for t in (PLAN_RESULT, PLAN_REQUEST, PLANNED_BACKBONE, TARGET_POSE,
+                          PLANNED_TRAJECTORY, EXECUTION_STATUS) if t in bag.topics]
     for raw, msg in bag.decoded(topics):
         if raw.topic == PLAN_RESULT:
             if msg.status in with_plan and len(msg.points) > 0:
@@ -53,8 +71,14 @@ def load_plan(bag: Bag) -> PlanData:
             data.backbone = msg
         elif raw.topic == TARGET_POSE:
             data.target_pose = msg
+        elif raw.topic == PLANNED_TRAJECTORY:
+            trajectory = msg
+        else:
+            statuses.append(msg)
     if data.result is not None and data.result.request_id in requests:
         data.request = requests[data.result.request_id]
+    if trajectory is not None:
+        data.executed = [s for s in statuses if s.trajectory_stamp == trajectory.header.stamp]
     return data
 
 
@@ -94,14 +118,21 @@ def tangent_target(data: PlanData) -> np.ndarray | None:
     return vector / norm if norm > 0 else None
 
 
-def tip_tangent_angles(result, robot_file, target: np.ndarray) -> np.ndarray:
-    """Angle [rad] between the tip tangent d3(y(t_k)) and ``target`` at every time node."""
-    from ctcr_planner.model import KinematicsError, load_robot, shared_model
+def _plan_model(result, robot_file):
+    """The model of ``robot_file`` (checked against the plan's tube count)."""
+    from ctcr_planner.model import load_robot, shared_model
 
     robot = load_robot(robot_file)
     if robot.n_tubes != result.n_tubes:
         raise BagError(f"robot {robot_file} has {robot.n_tubes} tubes, the plan {result.n_tubes}")
-    model = shared_model(robot)
+    return shared_model(robot)
+
+
+def tip_tangent_angles(result, robot_file, target: np.ndarray) -> np.ndarray:
+    """Angle [rad] between the tip tangent d3(y(t_k)) and ``target`` at every time node."""
+    from ctcr_planner.model import KinematicsError
+
+    model = _plan_model(result, robot_file)
     _, lengths, rotations = controls(result)
     angles = []
     for L, theta in zip(lengths, rotations):
@@ -111,6 +142,32 @@ def tip_tangent_angles(result, robot_file, target: np.ndarray) -> np.ndarray:
             raise BagError(f"forward kinematics of the plan failed: {exc}") from None
         angles.append(np.arccos(np.clip(np.dot(d3, target) / np.linalg.norm(d3), -1.0, 1.0)))
     return np.array(angles)
+
+
+def plan_margins(result, robot_file) -> MarginsAlongPlan:
+    """The stability margins along a PlanResult: its controls followed by continuation
+    (model.continuation.follow, steps of at most 0.02 rad and 1 mm) from the stable equilibrium
+    at y(0) that the forward kinematics finds, as the simulator starts."""
+    from ctcr_planner.model import KinematicsError
+    from ctcr_planner.model.continuation import follow
+
+    model = _plan_model(result, robot_file)
+    t, lengths, rotations = controls(result)
+    Y = np.hstack([lengths, rotations])
+    step_t, steps, snap_t = [], [], []
+    try:
+        backbone = model.solve(Y[0])
+        nodes = [backbone.stability_margin]
+        for k in range(len(Y) - 1):
+            followed = follow(model, backbone, Y[k + 1])
+            step_t += [t[k] + f * (t[k + 1] - t[k]) for f in followed.fractions]
+            steps += followed.margins
+            snap_t += [t[k] + s.fraction * (t[k + 1] - t[k]) for s in followed.snaps]
+            backbone = followed.backbone
+            nodes.append(backbone.stability_margin)
+    except KinematicsError as exc:
+        raise BagError(f"forward kinematics of the plan failed: {exc}") from None
+    return MarginsAlongPlan(t, np.array(nodes), np.array(step_t), np.array(steps), np.array(snap_t))
 
 
 def _figure(**kwargs):
@@ -260,6 +317,35 @@ def plot_tangent_angle(t: np.ndarray, angles: np.ndarray, path: Path) -> Path:
     return _save(plt, fig, path)
 
 
+def plot_stability_margin(margins: MarginsAlongPlan, executed: list, delta: float,
+                          path: Path) -> Path:
+    """The stability margin min_s det G over pseudo-time: plan nodes, continuation steps, the
+    simulator's reported margins (``executed`` ExecutionStatus, t = progress), any snap, the
+    guard's delta and the fold (0)."""
+    plt, fig = _figure(figsize=(6, 3.5))
+    ax = fig.add_subplot()
+    ax.plot(margins.step_t, margins.steps, color="tab:blue", linewidth=0.8,
+            label="continuation steps")
+    ax.plot(margins.t, margins.nodes, "o", color="tab:blue", markersize=4, label="plan nodes")
+    shown = [s for s in executed if np.isfinite(s.stability_margin)]
+    if shown:
+        ax.plot([s.progress for s in shown], [s.stability_margin for s in shown], ".",
+                color="tab:green", markersize=3, label="executed (sim_node)")
+    for k, t in enumerate(margins.snap_t):
+        ax.axvline(t, color="tab:red", linewidth=1.0, label="snap" if k == 0 else None)
+    ax.axhline(delta, color="tab:orange", linestyle="--", linewidth=1.0,
+               label=f"guard $\\delta$ = {delta:g}")
+    ax.axhline(0.0, color="k", linewidth=0.8)
+    lowest = min([0.0, *margins.nodes, *margins.steps])
+    ax.set_ylim(lowest - 0.05, 1.05)
+    ax.set_xlabel("pseudo-time t")
+    ax.set_ylabel(r"stability margin min$_s$ det $G$")
+    ax.set_title("Elastic stability (1: uncoupled, 0: fold)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    return _save(plt, fig, path)
+
+
 def _save(plt, fig, path: Path, tight: bool = True) -> Path:
     if tight:
         fig.tight_layout()
@@ -290,4 +376,7 @@ def plot_bag(bag_path, out_dir, robot_file, recover: bool = False) -> list[Path]
             t, _, _ = controls(data.result)
             angles = tip_tangent_angles(data.result, robot_file, target)
             written.append(plot_tangent_angle(t, angles, out / "tip_tangent_angle.png"))
+        from ctcr_planner.ocp.problem import DEFAULT_STABILITY_MARGIN   # planner_node's delta
+        written.append(plot_stability_margin(plan_margins(data.result, robot_file), data.executed,
+                                             DEFAULT_STABILITY_MARGIN, out / "stability_margin.png"))
     return written
