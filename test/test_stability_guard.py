@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from ctcr_planner.model import load_robot
-from ctcr_planner.ocp import Planner, PlanProblem, PlanStatus, Weights
+from ctcr_planner.ocp import Planner, PlanProblem, PlanResult, PlanStatus, Weights
 from ctcr_planner.ocp.examples import EXAMPLES_DIR, load_example
 from ctcr_planner.ocp.planner import can_snap
 from ctcr_planner.model.robot import Robot
@@ -101,3 +101,22 @@ def test_robots_that_cannot_snap_get_the_nlp_without_rows():
     problem = PlanProblem(np.array([0.05, 0.1, 0.0, 0.0]), np.array([0.0, 0.0, 0.15]),
                           weights=Weights(lambda0=1.0))
     assert not planner.built_nlp(problem).ocp.stability_rows
+
+
+def test_continuation_check_catches_a_snap_into_a_unique_equilibrium(planner):
+    """Two nodes both stable with margin >= delta: on the branch of pi - 1 at pi + 0.52, and at
+    pi + 0.71, beyond that branch's fold (pi + 0.7097 at 8, 0.709 at the planner's 4 RK4 steps),
+    where the one equilibrium is the other branch. Following the controls between them arrives at
+    the next node's state (it is the only one), but only after a snap in between: UNSTABLE."""
+    model = planner.model
+    here = model.solve([0.05, 0.12, 0.0, np.pi - 1.0])
+    for x in np.linspace(-1.0, 0.52, 80):
+        here = model.solve([0.05, 0.12, 0.0, np.pi + x], X0=here.X)
+    there = model.solve([0.05, 0.12, 0.0, np.pi + 0.71])
+    assert len(model.equilibria(there.y)) == 1 and min(here.stability_margin,
+                                                       there.stability_margin) >= DELTA
+    result = PlanResult(status=PlanStatus.SUCCEEDED, message="", times=np.array([0.0, 1.0]),
+                        controls=np.array([here.y, there.y]), backbones=[here, there])
+    failure, lowest = planner._continuation_check(result, DELTA / 2)
+    assert "leaves the stable branch" in failure and "snap" in failure, failure
+    assert 0 < lowest < DELTA / 2   # the branch's margin falls to its fold
