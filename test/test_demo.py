@@ -31,7 +31,8 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 SUMMARY_FIELDS = {            # summary label -> PlanResult field
     "objective J": "objective", "M1 final tip": "m1", "J1 path": "j1", "J2 volume": "j2",
     "J3 rates": "j3", "tip position error": "tip_position_error",
-    "tip tangent error": "tip_tangent_error", "iterations": "iterations", "solve time": "solve_time",
+    "tip tangent error": "tip_tangent_error", "stability margin": "stability_margin",
+    "iterations": "iterations", "solve time": "solve_time",
 }
 
 

@@ -29,7 +29,7 @@ class Closed:
 def result(**fields):
     values = dict(message="converged", objective=0.0123456789, m1=1.5e-7, j1=0.0, j2=2.0,
                   j3=12.25, tip_position_error=0.00042, tip_tangent_error=0.0174533,
-                  iterations=37, solve_time=1.234567, request_id="r")
+                  stability_margin=0.75, iterations=37, solve_time=1.234567, request_id="r")
     values.update(fields)
     return SimpleNamespace(**values)
 
@@ -48,6 +48,7 @@ def test_the_summary_rows_show_the_result_with_units_and_notes():
     assert table["objective J"] == ("0.0123457", "length unit 0.1 m")
     assert table["tip position error"] == ("0.00042", "m (0.42 mm)")
     assert table["tip tangent error"][1] == "rad (1 deg)"
+    assert table["stability margin"] == ("0.75", "lowest min det G of the plan (1 uncoupled, 0 fold)")
     assert table["iterations"] == ("37", "")
     assert table["execution time"] == ("1.02", "s")
     assert table["run folder"] == ("/runs/x", "")

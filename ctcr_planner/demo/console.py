@@ -97,6 +97,8 @@ def summary_rows(result, status_name: str, execution_time, time_to_result: float
         ("tip position error", fmt(result.tip_position_error),
          f"m ({result.tip_position_error * 1e3:.3g} mm)"),
         ("tip tangent error", fmt(tangent), f"rad ({math.degrees(tangent):.3g} deg)"),
+        ("stability margin", fmt(result.stability_margin),
+         "lowest min det G of the plan (1 uncoupled, 0 fold)"),
         ("iterations", fmt(int(result.iterations)), ""),
         ("solve time", fmt(result.solve_time), "s (IPOPT)"),
         ("request to result", f"{time_to_result:.3g}", "s (wall clock: set-up, solve, checks)"),

@@ -79,7 +79,7 @@ class Demo:
 
     def _run(self) -> int:
         args = self.args
-        from ctcr_planner.ocp.problem import InvalidProblem
+        from ctcr_planner.ocp.problem import DEFAULT_STABILITY_MARGIN, InvalidProblem
 
         example_path = resolve_example(args.example)
         try:
@@ -96,6 +96,11 @@ class Demo:
         if args.domain_id is not None and not 0 <= args.domain_id <= 101:
             raise DemoError(f"--domain-id must be in 0..101, got {args.domain_id}")
 
+        if not (example.problem.stability_guard
+                and example.problem.stability_margin == DEFAULT_STABILITY_MARGIN):
+            self.console.say("note: planner_node plans with the stability guard and its default "
+                             f"delta {DEFAULT_STABILITY_MARGIN:g} (the example's stability_guard "
+                             "and stability_margin apply to the plan verb)")
         self.folder = RunFolder.create(args.out, example.name)
         target = example.problem.target_position
         self.console.say(
@@ -259,6 +264,8 @@ class Demo:
                 elif status.state == ExecutionStatus.STATE_SUCCEEDED:
                     self.console.progress(execution_progress_line(1.0, duration), key="done")
                     self.console.end_line()
+                    if status.snap_count:
+                        self.console.say(f"warning: the simulated robot snapped: {status.message}")
                     end = stamp_seconds(status.header.stamp)
                     return end - (start if start is not None else end - duration)
                 elif status.state in (ExecutionStatus.STATE_REJECTED, ExecutionStatus.STATE_ABORTED):

@@ -44,7 +44,7 @@ def message_to_dict(msg):
 
 
 SUMMARY_RESULT_FIELDS = ("objective", "m1", "j1", "j2", "j3", "tip_position_error",
-                         "tip_tangent_error", "iterations", "solve_time")
+                         "tip_tangent_error", "stability_margin", "iterations", "solve_time")
 
 
 @dataclass
