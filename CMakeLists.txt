@@ -30,6 +30,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   msg/PlanResult.msg
   msg/RecordingStatus.msg
   srv/ComputePlan.srv
+  action/Plan.action
   DEPENDENCIES builtin_interfaces std_msgs geometry_msgs nav_msgs)
 ctcr_drop_source_prefixed_interface_dirs(${PROJECT_NAME}__rosidl_generator_py)
 

@@ -30,7 +30,7 @@ ctcr_setup() {
     echo "$want" > "$stamp"
     rm -f "$CTCR_VENV/.ctcr-package.sha256"
   fi
-  want="$(ctcr_hash CMakeLists.txt cmake setup.py package.xml msg srv config ctcr_planner)"
+  want="$(ctcr_hash CMakeLists.txt cmake setup.py package.xml msg srv action config ctcr_planner)"
   stamp="$CTCR_VENV/.ctcr-package.sha256"
   if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
     echo "[env] building and installing ctcr_planner into the venv" >&2

@@ -32,10 +32,14 @@ CHECK_INSTALL = textwrap.dedent("""
     import ctcr_planner.msg as msg
     from ctcr_planner.msg import PlanRequest, PlanResult
     from ctcr_planner.srv import ComputePlan
+    from ctcr_planner.action import Plan
     import rclpy
+    from rclpy.action import ActionServer
     rclpy.init()
     node = rclpy.create_node("colcon_check")
     node.create_publisher(PlanResult, "plan_result", 1)  # loads the typesupport libraries
+    ActionServer(node, Plan, "plan", lambda goal: Plan.Result()).destroy()
+    assert Plan.Goal().request.__class__ is PlanRequest
     node.destroy_node()
     rclpy.shutdown()
     print(get_package_prefix("ctcr_planner"))

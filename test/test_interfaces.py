@@ -8,6 +8,7 @@ from geometry_msgs.msg import PoseStamped
 
 from conftest import isolate_in_process_contexts, make_harness
 from ctcr_planner.msg import ControlPoint, PlanProgress, PlanRequest, PlanResult, RecordingStatus
+from ctcr_planner.action import Plan
 from ctcr_planner.srv import ComputePlan
 
 
@@ -121,6 +122,37 @@ def test_compute_plan_service_round_trip(ros):
     assert ros.spin_until(future.done)
     assert_request_equal(seen[0], sample_request())
     assert_result_equal(future.result().result, sample_result())
+
+
+def test_plan_action_round_trip(ros):
+    """The generated action: goal, feedback and result cross with their values (a minimal
+    server that answers at once; the planner's server is test_plan_action.py's)."""
+    from rclpy.action import ActionClient, ActionServer
+
+    seen = []
+
+    def execute(goal):
+        seen.append(goal.request.request)
+        goal.publish_feedback(Plan.Feedback(progress=sample_progress()))
+        goal.succeed()
+        return Plan.Result(result=sample_result())
+
+    server = ActionServer(ros.node("server"), Plan, "plan", execute)
+    client = ActionClient(ros.node("client"), Plan, "plan")
+    try:
+        assert ros.spin_until(client.server_is_ready)
+        feedback = []
+        sent = client.send_goal_async(Plan.Goal(request=sample_request()),
+                                      feedback_callback=lambda m: feedback.append(m.feedback))
+        assert ros.spin_until(sent.done) and sent.result().accepted
+        result = sent.result().get_result_async()
+        assert ros.spin_until(lambda: result.done() and feedback)
+        assert_request_equal(seen[0], sample_request())
+        assert feedback[0].progress == sample_progress()
+        assert_result_equal(result.result().result.result, sample_result())
+    finally:
+        client.destroy()
+        server.destroy()
 
 
 def test_other_contexts_are_isolated(ros):

@@ -24,7 +24,7 @@ LAYER_OF = {
     "model": "model",
     "ocp": "ocp",
     "bag": "bag",
-    "msg": "bag", "srv": "bag",   # rosidl-generated interfaces (installed, not in the source)
+    "msg": "bag", "srv": "bag", "action": "bag",   # rosidl-generated interfaces (installed, not in the source)
     "nodes": "nodes",
     "demo": "demo",
     "__main__": "demo",     # python -m ctcr_planner: registers every layer's verbs

@@ -230,3 +230,87 @@ def iterations_running(context, process: subprocess.Popen) -> bool:
     finally:
         executor.shutdown(timeout_sec=2.0)
         node.destroy_node()
+
+
+# ---- the plan action from another process ------------------------------------------------------
+
+def slow_request(request_id: str) -> PlanRequest:
+    """A request whose solve takes many iterations (m = 60, lambda2 = 200): still running when the
+    test acts on it after its first feedback."""
+    request = PlanRequest(request_id=request_id, intervals=60, lambda0=400.0, lambda2=200.0,
+                          lambda3=5.0, length_unit=0.1, position_tolerance=0.01, time_limit=120.0,
+                          terminal_mode=PlanRequest.TERMINAL_PENALTY,
+                          initial_controls=PAPER_INITIAL_CONTROLS)
+    request.header.frame_id = "ctcr_base"
+    request.target_position.x, request.target_position.z = -0.04, 0.10
+    return request
+
+
+def test_the_plan_action_from_another_process(process_env, ros_domain, tmp_path, monkeypatch):
+    """An ActionClient on the run's domain: a second goal preempts a running one, the goal gets
+    feedback per iteration and the plan_result topic's result, a cancel mid-solve CANCELLED."""
+    from action_msgs.msg import GoalStatus
+    from rclpy.action import ActionClient
+
+    from ctcr_planner.action import Plan
+    from ctcr_planner.nodes.topics import PLAN_ACTION
+
+    process = start("planner_node", process_env, tmp_path / "planner.log", "-p", "intervals:=4")
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    context = rclpy.Context()
+    rclpy.init(context=context, args=[], domain_id=ros_domain)
+    node = rclpy.create_node("action_test_user", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    client = ActionClient(node, Plan, PLAN_ACTION, feedback_sub_qos_profile=QOS["plan_progress"])
+    results, feedback = [], {}
+    node.create_subscription(PlanResult, "plan_result", results.append, QOS["plan_result"])
+
+    def spin_until(condition) -> bool:
+        deadline = time.monotonic() + CYCLE_TIMEOUT
+        while not condition() and time.monotonic() < deadline:
+            assert process.poll() is None, (tmp_path / "planner.log").read_text()
+            executor.spin_once(timeout_sec=0.05)
+        return condition()
+
+    def send(request):
+        kept = feedback.setdefault(request.request_id, [])
+        sent = client.send_goal_async(Plan.Goal(request=request),
+                                      feedback_callback=lambda m: kept.append(m.feedback.progress))
+        assert spin_until(sent.done) and sent.result().accepted
+        return sent.result()
+
+    def outcome(handle):
+        future = handle.get_result_async()
+        assert spin_until(future.done), (tmp_path / "planner.log").read_text()
+        return future.result().status, future.result().result.result
+
+    try:
+        assert spin_until(client.server_is_ready), (tmp_path / "planner.log").read_text()
+        first = send(slow_request("first"))
+        assert spin_until(lambda: feedback["first"]), "no feedback of the running goal"
+        fast = slow_request("fast")
+        fast.intervals, fast.lambda2 = 4, 50.0
+        second = send(fast)
+        status, result = outcome(first)
+        assert (status, result.status) == (GoalStatus.STATUS_ABORTED, PlanResult.STATUS_PREEMPTED)
+        status, result = outcome(second)
+        assert (status, result.status) == (GoalStatus.STATUS_SUCCEEDED,
+                                           PlanResult.STATUS_SUCCEEDED), result.message
+        assert spin_until(lambda: any(r.request_id == "fast" for r in results))
+        assert result == next(r for r in results if r.request_id == "fast")
+        assert [p.iteration for p in feedback["fast"]] == list(range(result.iterations + 1))
+
+        third = send(slow_request("cancelled"))
+        assert spin_until(lambda: feedback["cancelled"]), "no feedback of the third goal"
+        cancel = third.cancel_goal_async()
+        assert spin_until(cancel.done) and len(cancel.result().goals_canceling) == 1
+        status, result = outcome(third)
+        assert (status, result.status) == (GoalStatus.STATUS_CANCELED, PlanResult.STATUS_CANCELLED)
+    finally:
+        client.destroy()
+        executor.shutdown(timeout_sec=2.0)
+        node.destroy_node()
+        context.try_shutdown()
+        context.destroy()
+        stop(process)

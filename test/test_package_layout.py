@@ -13,7 +13,8 @@ from ament_index_python.packages import get_package_share_directory, get_resourc
 from ctcr_planner.ros2_run import EXECUTABLES, PACKAGE, ros2_run_executable
 
 REPO = Path(__file__).resolve().parents[1]
-SOURCE_INTERFACES = sorted(str(p.relative_to(REPO)) for pattern in ("msg/*.msg", "srv/*.srv")
+SOURCE_INTERFACES = sorted(str(p.relative_to(REPO)) for pattern in ("msg/*.msg", "srv/*.srv",
+                                                                          "action/*.action")
                            for p in REPO.glob(pattern))
 
 
@@ -25,7 +26,8 @@ def test_package_is_in_the_ament_index_where_its_interfaces_are_imported_from():
     interfaces, _ = get_resource("rosidl_interfaces", PACKAGE)
     assert set(interfaces.split()) >= set(SOURCE_INTERFACES) >= {
         "msg/PlanRequest.msg", "msg/PlanResult.msg", "msg/PlanProgress.msg", "msg/ControlPoint.msg",
-        "msg/ExecutionStatus.msg", "msg/RecordingStatus.msg", "srv/ComputePlan.srv"}
+        "msg/ExecutionStatus.msg", "msg/RecordingStatus.msg", "srv/ComputePlan.srv",
+        "action/Plan.action"}
 
 
 @pytest.mark.parametrize("relative", ["package.xml", *SOURCE_INTERFACES])

@@ -60,9 +60,9 @@ class DeferredService:
                  on_request: Callable[[object, PendingCall], None], qos_profile: QoSProfile):
         self._on_request = on_request
         self._calls: dict[int, PendingCall] = {}   # by id() of the placeholder response
-        self._service = node.create_service(srv_type, name, self._take, qos_profile=qos_profile)
-        self._send = self._service.send_response
-        self._service.send_response = self._keep_header
+        self.service = node.create_service(srv_type, name, self._take, qos_profile=qos_profile)
+        self._send = self.service.send_response
+        self.service.send_response = self._keep_header
 
     def _take(self, request, placeholder):
         call = PendingCall(self._send)

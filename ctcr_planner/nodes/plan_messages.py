@@ -255,3 +255,13 @@ def progress_message(request_id: str, progress: SolveProgress) -> PlanProgress:
                         objective=progress.objective,
                         constraint_violation=progress.constraint_violation,
                         elapsed=progress.elapsed)
+
+
+def result_summary(message: PlanResultMsg) -> str:
+    """One log line of a PlanResult: status, and the solve's numbers if it ran."""
+    status = PlanStatus(message.status).name
+    if message.iterations == 0:
+        return f"{status}: {message.message}"
+    return (f"{status} (J = {message.objective:.6g}, tip error "
+            f"{1e3 * message.tip_position_error:.3f} mm, {message.iterations} iterations, solve "
+            f"{message.solve_time:.3f} s): {message.message}")

@@ -46,3 +46,4 @@ RECORDING_STATUS_TOPIC = "~/status"
 EXECUTED_TRAJECTORY_QOS = _profile(1)
 
 COMPUTE_PLAN_SERVICE = "compute_plan"
+PLAN_ACTION = "plan"

@@ -1,0 +1,90 @@
+"""planner_node's declared parameters (one table: declarations, ``--help``, and the ranges that
+the PlanRequest fields standing for a parameter are checked against), and the checks of a
+PlanRequest that need no node state.
+
+Units: SI (m, rad, s); the objective's weights refer to ``length_unit``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ctcr_planner.msg import PlanRequest
+from ctcr_planner.ocp import InvalidProblem, OrientationMode, TerminalMode, VolumeMeasure
+from ctcr_planner.ocp.problem import NAVIGATION_DISTANCE_SMOOTHING
+
+from .common import DEFAULT_ROBOT_FILE, ParamSpec, check_range
+
+WEIGHT_RANGE = (0.0, 1e6)
+MAX_INTERVALS = 200
+VOLUME_MEASURES = {"ftl_deviation": VolumeMeasure.FTL_DEVIATION, "swept_area": VolumeMeasure.SWEPT_AREA}
+ORIENTATION_MODES = {"none": OrientationMode.NONE, "tangent": OrientationMode.TANGENT,
+                     "full": OrientationMode.FULL}
+TERMINAL_MODES = {"constraint": TerminalMode.CONSTRAINT, "penalty": TerminalMode.PENALTY}
+
+PARAMETERS = (
+    ParamSpec("robot_file", DEFAULT_ROBOT_FILE,
+              "robot YAML: absolute, relative to the working directory or to "
+              "share/ctcr_planner/config", read_only=True),
+    ParamSpec("frame_id", "ctcr_base", "robot base frame: targets must be given in it, outputs use it"),
+    ParamSpec("lambda0", 400.0, "weight of the final tip penalty M1, eqs. (10)/(11)", WEIGHT_RANGE),
+    ParamSpec("lambda1", 400.0, "weight of path tracking J1, eq. (12) (target_path requests only)",
+              WEIGHT_RANGE),
+    ParamSpec("lambda2", 50.0, "weight of the working volume J2, eqs. (13)-(15)", WEIGHT_RANGE),
+    ParamSpec("lambda3", 5.0, "weight of the rate regularisation J3", WEIGHT_RANGE),
+    ParamSpec("lambda_orientation", 0.0,
+              "lambda of (10)-(12): orientation versus position (tangent/full modes, path tangents)",
+              WEIGHT_RANGE),
+    ParamSpec("volume_measure", "ftl_deviation", "working-volume measure J2",
+              choices=tuple(VOLUME_MEASURES)),
+    ParamSpec("orientation_mode", "none",
+              "tip orientation target of target_pose/target_path: none, tangent (z axis), full",
+              choices=tuple(ORIENTATION_MODES)),
+    ParamSpec("intervals", 10, "number m of pseudo-time intervals", (1, MAX_INTERVALS)),
+    ParamSpec("time_limit", 3.0, "wall-clock limit of a request [s] (inverse kinematics, solves "
+              "and fallbacks)", (0.01, 3600.0)),
+    ParamSpec("state_timeout", 2.0,
+              "how long a request waits for the first joint_states before it is rejected [s]",
+              (0.0, 60.0)),
+    ParamSpec("trajectory_duration", 5.0,
+              "duration of the published trajectory: time_from_start = t * duration [s]",
+              (0.01, 3600.0)),
+    ParamSpec("reference_controls", [],
+              "follow-the-leader reference y_FTL = [L (m), theta (rad)] of J2 (13); empty: per "
+              "request, the follow-the-leader configuration that reaches the target"),
+    ParamSpec("length_unit", 0.1,
+              "length [m] in which the objective and the weights are evaluated (paper: 0.1 m)",
+              (1e-6, 1e3)),
+    ParamSpec("distance_smoothing", NAVIGATION_DISTANCE_SMOOTHING,
+              "eps of the smoothed FTL distance of J2 (13), in length_unit (1e-4: the paper's "
+              "section 6.1; 1e-2: robust solves from any start, bench/reach.py)", (1e-8, 1.0)),
+    ParamSpec("terminal_mode", "constraint",
+              "how the target enters: constraint (reach it within the tolerances) or penalty "
+              "(the paper's M1, eqs. (10)/(11))", choices=tuple(TERMINAL_MODES)),
+    ParamSpec("position_tolerance", 0.001,
+              "tip error [m] allowed at t = 1 (the reach constraint; beyond it a plan is "
+              "UNREACHABLE)", (1e-9, 10.0)),
+    ParamSpec("orientation_tolerance", float(np.radians(1.0)),
+              "tip tangent/orientation angle [rad] allowed at t = 1 by the reach constraint",
+              (1e-6, 3.14)),
+)
+
+# PlanRequest fields that stand for the parameter of the same name (0: the parameter's value):
+# a request's non-zero value must be in the parameter's range (PARAMETERS: one source of ranges).
+PARAMETER_FIELDS = ("intervals", "time_limit", "length_unit", "position_tolerance",
+                    "orientation_tolerance", "distance_smoothing")
+
+
+def check_request_fields(request: PlanRequest, frame: str) -> None:
+    """The checks of a PlanRequest that need no node state beyond ``frame``: every path pose in
+    ``frame`` (or without one), the PARAMETER_FIELDS in their parameters' ranges; raises
+    InvalidProblem naming the field."""
+    for index, stamped in enumerate(request.path.poses):
+        if stamped.header.frame_id not in ("", frame):
+            raise InvalidProblem(f"path pose {index}: frame {stamped.header.frame_id!r} is not "
+                                 f"{frame!r}")
+    for name in PARAMETER_FIELDS:
+        value = getattr(request, name)
+        reason = value and check_range(PARAMETERS, name, value)
+        if reason:
+            raise InvalidProblem(f"{reason} (0: the planner's parameter)")

@@ -1,0 +1,192 @@
+"""The planner's one request queue and its worker thread (a mixin of planner_node's node).
+
+Valid requests of every kind (topics, service, action) are :class:`PlanJob` s in one queue of
+length one: a new job replaces the queued one (answered PREEMPTED) and asks the running solve to
+stop at its next solver iteration (the iteration callback returns the job's ``stop`` status). The
+worker solves one job at a time and answers it: its trajectory and markers, then its one
+PlanResult, then its :class:`~.plan_action.Caller` (service response, action result).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from std_msgs.msg import Header
+
+from ctcr_planner.ocp import Planner, PlanProblem, PlanResult, PlanStatus
+
+from .markers import plan_markers
+from .plan_action import Caller
+from .plan_messages import progress_message, result_message, result_summary, trajectory_message
+from .planner_parameters import TERMINAL_MODES, VOLUME_MEASURES
+
+SHUTTING_DOWN = "the planner is shutting down"
+NO_CALLER = Caller()
+
+
+@dataclass
+class PlanJob:
+    """One accepted request: the problem for the planner and what the outputs need."""
+
+    request_id: str
+    problem: PlanProblem | None        # None for a request answered without solving
+    frame_id: str                      # the planner frame the request was validated in
+    intervals: int
+    time_limit: float
+    duration: float
+    received: float                    # time.monotonic() at reception
+    caller: Caller = NO_CALLER                  # who waits for it besides plan_result
+    stop: tuple[PlanStatus, str] | None = None  # set (under the node's lock) to stop its solve
+    answered: bool = False
+
+
+class PlanQueue:
+    """The queue and the worker of a planner node (mixed into it: it uses the node's parameters,
+    logger, context and the publishers ``_result_pub``, ``_progress_pub``, ``_trajectory_pub``,
+    ``_marker_pub``)."""
+
+    def _init_queue(self) -> None:
+        self._planners: dict[int, Planner] = {}
+        self._lock = threading.Condition()
+        self._pending: PlanJob | None = None
+        self._running: PlanJob | None = None
+        self._closing = False
+        self.solver_ready = threading.Event()   # set once the default solver was built
+
+    def _submit(self, job: PlanJob) -> None:
+        """Queue ``job``; a queued job is answered PREEMPTED, a running one is asked to stop."""
+        with self._lock:
+            dropped, self._pending = self._pending, job
+            if self._running is not None and self._running.stop is None:
+                self._running.stop = (PlanStatus.PREEMPTED, f"preempted by {job.request_id}")
+            self._lock.notify()
+        if dropped is not None:
+            self._answer(dropped, PlanResult(PlanStatus.PREEMPTED, f"preempted by {job.request_id} "
+                                             "before its solve started", request_id=dropped.request_id))
+
+    def _take_jobs(self, stopped, reason: str) -> tuple[PlanJob | None, PlanJob | None]:
+        """The queued job (taken out of the queue) and the running one (asked to stop, CANCELLED
+        with ``reason``), each None unless ``stopped(job)``."""
+        with self._lock:
+            queued = self._pending if stopped(self._pending) else None
+            if queued is not None:
+                self._pending = None
+            running = self._running if stopped(self._running) else None
+            if running is not None:
+                running.stop = (PlanStatus.CANCELLED, f"cancelled: {reason}")
+        return queued, running
+
+    def _start_worker(self, prebuild: bool) -> None:
+        self._closing = False
+        self._worker = threading.Thread(target=self._work, args=(prebuild,),
+                                        name="planner_worker", daemon=True)
+        self._worker.start()
+
+    def _stop_worker(self, timeout: float) -> None:
+        """End the worker once its job (if any) is answered, waiting at most ``timeout`` s."""
+        with self._lock:
+            self._closing = True
+            self._lock.notify()
+        self._worker.join(timeout=timeout)
+
+    # ---- solving (worker thread) -----------------------------------------------------------------
+
+    def _work(self, prebuild: bool) -> None:
+        if prebuild:
+            self._prebuild()
+        while True:
+            with self._lock:
+                while self._pending is None and not self._closing:
+                    self._lock.wait()
+                if self._closing:
+                    return
+                job, self._pending = self._pending, None
+                self._running = job
+            job.caller.started()
+            result = self._solve(job)
+            with self._lock:
+                self._running = None
+            self._answer(job, result)
+
+    def _prebuild(self) -> bool:
+        """Build the solver of the default configuration (parameters intervals, volume_measure)
+        so that the first request does not pay for it; requests wait in the queue meanwhile.
+        False (logged) if it failed: a request then builds and reports it."""
+        intervals = self._parameter("intervals")
+        measure = VOLUME_MEASURES[self._parameter("volume_measure")]
+        start = time.monotonic()
+        try:
+            self._planner(intervals).built_nlp(PlanProblem(
+                np.zeros(2 * self.n_tubes), np.zeros(3), volume_measure=measure,
+                terminal_mode=TERMINAL_MODES[self._parameter("terminal_mode")]))
+        except Exception as exc:  # noqa: BLE001 -- a request then builds (and reports) it
+            self.get_logger().error(f"building the default solver failed: {exc!r}")
+            return False
+        else:
+            self.get_logger().info(f"solver ready (m = {intervals}, {measure.name.lower()}) in "
+                                   f"{time.monotonic() - start:.2f} s")
+            return True
+        finally:
+            self.solver_ready.set()
+
+    def _planner(self, intervals: int) -> Planner:
+        """The Planner of m = ``intervals`` (worker thread only). The cache keeps the default m's
+        planner (parameter intervals, prebuilt) and the last one used: each holds NLPs of tens of
+        MB, and m may be anything up to MAX_INTERVALS."""
+        planner = self._planners.get(intervals)
+        if planner is None:
+            planner = Planner(self.robot, intervals=intervals, share_builds=True)
+        keep = {self._parameter("intervals"), intervals}
+        self._planners = {m: p for m, p in self._planners.items() if m in keep}
+        self._planners[intervals] = planner
+        return planner
+
+    def _solve(self, job: PlanJob) -> PlanResult:
+        def on_iteration(progress):
+            if not self.context.ok():
+                return PlanStatus.CANCELLED
+            message = progress_message(job.request_id, progress)
+            self._progress_pub.publish(message)
+            job.caller.progress(message)
+            return job.stop[0] if job.stop else None
+
+        try:
+            result = self._planner(job.intervals).solve(job.problem, callback=on_iteration,
+                                                        time_limit=job.time_limit)
+        except Exception as exc:  # noqa: BLE001 -- a planner bug must not kill the worker
+            self.get_logger().error(f"request {job.request_id}: planner raised {exc!r}")
+            return PlanResult(PlanStatus.SOLVER_ERROR, f"planner raised {exc!r}",
+                              request_id=job.request_id)
+        if job.stop is not None and result.status == job.stop[0]:
+            result.message = job.stop[1]
+        elif result.status == PlanStatus.CANCELLED:
+            result.message = f"cancelled: {SHUTTING_DOWN}"
+        return result
+
+    # ---- outputs (any thread) ---------------------------------------------------------------------------------
+
+    def _answer(self, job: PlanJob, result: PlanResult) -> None:
+        """Publish the one PlanResult of ``job`` (after its trajectory and markers, if a plan)."""
+        with self._lock:
+            if job.answered or not self.context.ok():
+                return
+            job.answered = True
+        header = Header(stamp=self.get_clock().now().to_msg(), frame_id=job.frame_id)
+        message = result_message(result, header, self.n_tubes)
+        self.get_logger().info(f"request {job.request_id}: {result_summary(message)}")
+        if result.status.has_plan:
+            self._trajectory_pub.publish(trajectory_message(result, header, self.n_tubes, job.duration))
+            self._marker_pub.publish(plan_markers(header, result.backbones, self.n_tubes,
+                                                  job.problem.target_position,
+                                                  job.problem.path_positions))
+        self._result_pub.publish(message)
+        self.get_logger().info(f"request {job.request_id}: published result"
+                               f"{' and trajectory' if result.status.has_plan else ''} "
+                               f"{time.monotonic() - job.received:.3f} s after reception")
+        job.caller.answer(message)
+
+    def _cancel(self, job: PlanJob, reason: str) -> None:
+        self._answer(job, PlanResult(PlanStatus.CANCELLED, reason, request_id=job.request_id))
