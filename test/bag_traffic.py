@@ -133,7 +133,7 @@ TOPICS = {
 }
 
 MESSAGES_PER_TOPIC = 3
-EXCLUDE = ["^/rosout$", "^/parameter_events$"]
+EXCLUDE = ["^/rosout$", "^/parameter_events$", "^/diagnostics$"]
 
 
 def record_traffic(ros, bag_dir: FilePath, per_topic: int = MESSAGES_PER_TOPIC, gap: float = 0.0,

@@ -80,7 +80,7 @@ class RawListener:
 def record_cycle(ros, bag_dir):
     """Run one request through planner and sim while recording; the listener and the result."""
     recorder = BagRecorder(ros.node("recorder"), bag_dir, discovery_period=0.05,
-                           exclude=["^/rosout$", "^/parameter_events$"])
+                           exclude=["^/rosout$", "^/parameter_events$", "^/diagnostics$"])
     user = ros.node("user")
     listener = RawListener(user, EVENTS + STREAMS)
     ros.add(PlannerNode(context=ros.context, parameter_overrides=PLANNER_PARAMS))

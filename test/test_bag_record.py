@@ -104,6 +104,8 @@ def test_topic_filter():
     assert keep("/plan_result") and keep("/plan_request")
     assert not keep("/plan_progress") and not keep("/joint_states")
     assert TopicFilter()("/anything")
+    assert not TopicFilter()("/plan/_action/feedback")   # hidden, as rosbag2 without
+    assert TopicFilter(include=["_action"])("/plan/_action/feedback")   # --include-hidden-topics
 
 
 def test_recorder_subscribes_late_topics_and_gets_latched_messages(ros, tmp_path):

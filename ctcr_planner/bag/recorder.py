@@ -59,7 +59,9 @@ class _ImmediateFile:
 
 
 class TopicFilter:
-    """Which topics to record: matching any ``include`` regex (all if none), and no ``exclude``."""
+    """Which topics to record: matching any ``include`` regex (all if none), and no ``exclude``;
+    hidden topics (a name part starting with ``_``, e.g. an action's ``/plan/_action/feedback``)
+    only if an ``include`` names them, as rosbag2 records without ``--include-hidden-topics``."""
 
     def __init__(self, include=(), exclude=()):
         self._include = [re.compile(p) for p in include if p]
@@ -67,6 +69,8 @@ class TopicFilter:
 
     def __call__(self, topic: str) -> bool:
         if self._include and not any(p.search(topic) for p in self._include):
+            return False
+        if not self._include and any(part.startswith("_") for part in topic.split("/")):
             return False
         return not any(p.search(topic) for p in self._exclude)
 
@@ -133,6 +137,11 @@ class BagRecorder:
     def message_count(self) -> int:
         """Messages written so far, all topics."""
         return self._count
+
+    @property
+    def dropped_count(self) -> int:
+        """Messages received but not written (their write failed), all topics."""
+        return sum(t.failed for t in self._topics.values())
 
     def counts(self) -> dict[str, int]:
         """Messages written so far per subscribed topic."""

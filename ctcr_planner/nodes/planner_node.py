@@ -74,6 +74,7 @@ from ctcr_planner.srv import ComputePlan
 from .common import (array_parameter, check_choice, declare_parameters, resolve_robot_file,
                      run_node, usage_text)
 from .deferred_service import DeferredService, PendingCall
+from .diagnostics import Diagnostics, PlannerDiagnostics
 from .plan_action import Caller, PlanActionServer, ServiceCaller
 from .plan_messages import position_array, problem_from_request, z_axis
 from .planner_parameters import (ORIENTATION_MODES, PARAMETERS, TERMINAL_MODES, VOLUME_MEASURES,
@@ -96,6 +97,7 @@ INTERFACES = (
     ("publishes", "plan_progress", "ctcr_planner/PlanProgress"),
     ("service", COMPUTE_PLAN_SERVICE, "ctcr_planner/srv/ComputePlan"),
     ("action", PLAN_ACTION, "ctcr_planner/action/Plan"),
+    ("publishes", "/diagnostics", "diagnostic_msgs/DiagnosticArray (1 Hz)"),
 )
 
 
@@ -140,11 +142,14 @@ class PlannerBase(PlanQueue):
         service = DeferredService(self, ComputePlan, COMPUTE_PLAN_SERVICE, self._on_compute_plan,
                                   QOS["compute_plan"]).service
         action = PlanActionServer(self, self._submit_goal, self._cancel_goal, lambda: self._refusal)
+        self.diagnostics = PlannerDiagnostics()
+        diagnostics = Diagnostics(self, "planner", self.robot.name,
+                                  lambda: self.diagnostics.status(self._refusal))
         self._removals = [
             *(partial(self.destroy_publisher, p) for p in (
                 self._result_pub, self._progress_pub, self._trajectory_pub, self._marker_pub)),
             *(partial(self.destroy_subscription, s) for s in subscriptions),
-            partial(self.destroy_service, service), action.destroy]
+            partial(self.destroy_service, service), action.destroy, diagnostics.destroy]
         if not prebuild_in_worker:
             self._prebuild()
         self._start_worker(prebuild_in_worker)

@@ -124,8 +124,10 @@ class PlanQueue:
                 terminal_mode=TERMINAL_MODES[self._parameter("terminal_mode")]))
         except Exception as exc:  # noqa: BLE001 -- a request then builds (and reports) it
             self.get_logger().error(f"building the default solver failed: {exc!r}")
+            self.diagnostics.solver = "failed"
             return False
         else:
+            self.diagnostics.solver = "ready"
             self.get_logger().info(f"solver ready (m = {intervals}, {measure.name.lower()}) in "
                                    f"{time.monotonic() - start:.2f} s")
             return True
@@ -183,6 +185,7 @@ class PlanQueue:
                                                   job.problem.target_position,
                                                   job.problem.path_positions))
         self._result_pub.publish(message)
+        self.diagnostics.record(message)
         self.get_logger().info(f"request {job.request_id}: published result"
                                f"{' and trajectory' if result.status.has_plan else ''} "
                                f"{time.monotonic() - job.received:.3f} s after reception")

@@ -19,6 +19,7 @@ from ctcr_planner.msg import RecordingStatus
 
 from .common import (STARTUP_ERRORS, ParamSpec, declare_parameters, run_node, array_parameter,
                      usage_text)
+from .diagnostics import Diagnostics, recorder_status
 from .topics import QOS, RECORDING_STATUS_TOPIC
 
 PARAMETERS = (
@@ -36,7 +37,8 @@ PARAMETERS = (
 )
 
 INTERFACES = (("subscribes", "(every topic)", "raw CDR, QoS matched to the publishers"),
-              ("publishes", "~/status", "ctcr_planner/RecordingStatus (latched)"))
+              ("publishes", "~/status", "ctcr_planner/RecordingStatus (latched)"),
+              ("publishes", "/diagnostics", "diagnostic_msgs/DiagnosticArray (1 Hz)"))
 
 
 def default_bag_dir() -> str:
@@ -63,6 +65,8 @@ class RecorderNode(Node):
             discovery_period=param("discovery_period").value,
             flush_period=param("flush_period").value, queue_depth=param("queue_depth").value)
         self._published_counts: dict[str, int] | None = None
+        self._diagnostics = Diagnostics(self, "recorder", str(self.recorder.bag_dir),
+                                        self._diagnostic_status)
         self.create_timer(param("status_period").value, self.publish_status)
         self.publish_status()
 
@@ -77,6 +81,11 @@ class RecorderNode(Node):
                                  message_count=self.recorder.message_count)
         status.header.stamp = self.get_clock().now().to_msg()
         self._status_pub.publish(status)
+
+    def _diagnostic_status(self):
+        recorder = self.recorder
+        return recorder_status(recorder.message_count, recorder.dropped_count, recorder.skipped(),
+                               len(recorder.counts()))
 
     def destroy_node(self):
         self.recorder.close()

@@ -42,6 +42,7 @@ from ctcr_planner.msg import ExecutionStatus
 
 from .common import (DEFAULT_ROBOT_FILE, ParamSpec, declare_parameters, resolve_robot_file,
                      run_node, usage_text)
+from .diagnostics import Diagnostics, SimDiagnostics
 from .markers import robot_markers
 from .topics import EXECUTED_TRAJECTORY_QOS, QOS
 
@@ -76,6 +77,7 @@ INTERFACES = (
     ("publishes", "tip_pose", "geometry_msgs/PoseStamped"),
     ("publishes", "backbone", "visualization_msgs/MarkerArray"),
     ("publishes", "execution_status", "ctcr_planner/ExecutionStatus (transient_local)"),
+    ("publishes", "/diagnostics", "diagnostic_msgs/DiagnosticArray (1 Hz)"),
 )
 
 
@@ -365,6 +367,8 @@ class SimNode(Node):
                                  EXECUTED_TRAJECTORY_QOS, raw=True)
         self.create_timer(self.step, self._integrate)
         self.create_timer(1.0 / value("visualization_rate_hz"), self._visualize)
+        self._diagnostics = SimDiagnostics()
+        Diagnostics(self, "driver", self.robot.name, self._diagnostics.status)
         self._publish_status(ExecutionStatus.STATE_IDLE, "holding the initial state")
         self.get_logger().info(
             f"simulating {self.robot.name!r} ({self.n_tubes} tubes) at {1 / self.step:g} Hz "
@@ -478,6 +482,7 @@ class SimNode(Node):
         elif stamp is not None:
             status.trajectory_stamp = stamp
         self._status_pub.publish(status)
+        self._diagnostics.observe(status)
 
     def _visualize(self) -> None:
         """tip_pose and backbone markers of the current state; periodic status while executing."""

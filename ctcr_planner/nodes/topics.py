@@ -36,6 +36,7 @@ QOS = {
     "tip_pose": _profile(10),
     "execution_status": _profile(10, latched=True),
     "recording_status": _profile(1, latched=True),
+    "diagnostics": _profile(10),   # /diagnostics, as diagnostic_updater publishes it
 }
 
 # recorder_node's RecordingStatus, private to the node: /recorder/status under its default name.
