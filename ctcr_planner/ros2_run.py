@@ -18,6 +18,7 @@ from pathlib import Path
 PACKAGE = "ctcr_planner"
 NODE_MODULES = {   # executable -> module whose main() it runs
     "planner_node": "ctcr_planner.nodes.planner_node",
+    "planner_lifecycle_node": "ctcr_planner.nodes.planner_lifecycle_node",
     "sim_node": "ctcr_planner.nodes.sim_node",
     "recorder_node": "ctcr_planner.nodes.recorder_node",
     "replay_node": "ctcr_planner.nodes.replay_node",

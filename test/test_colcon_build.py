@@ -23,6 +23,8 @@ from pathlib import Path
 
 import pytest
 
+from ctcr_planner.ros2_run import EXECUTABLES
+
 REPO = Path(__file__).resolve().parents[1]
 
 CHECK_INSTALL = textwrap.dedent("""
@@ -93,7 +95,7 @@ def test_colcon_build_installs_importable_interfaces(workspace, mode):
         build = colcon_build(workspace, *mode)
     assert build.returncode == 0, build.stdout[-4000:] + build.stderr[-2000:]
     install = workspace / "install" / "ctcr_planner"
-    for executable in ("planner_node", "sim_node", "recorder_node", "replay_node"):
+    for executable in EXECUTABLES:
         launcher = install / "lib" / "ctcr_planner" / executable
         assert os.access(launcher, os.X_OK), f"{launcher} is not executable"
     checked = run_in_sourced_install(workspace, CHECK_INSTALL)

@@ -23,7 +23,7 @@ from ctcr_planner.nodes.sim_node import PAPER_INITIAL_CONTROLS
 from ctcr_planner.nodes.topics import QOS
 from ctcr_planner.ros2_run import PACKAGE, ros2_run_executable
 
-NODES = ("planner_node", "sim_node")
+NODES = ("planner_node", "planner_lifecycle_node", "sim_node")
 CYCLE_TIMEOUT = 120.0    # s: two interpreter start-ups, the NLP build, the solve, the execution
 
 
@@ -314,3 +314,57 @@ def test_the_plan_action_from_another_process(process_env, ros_domain, tmp_path,
         context.try_shutdown()
         context.destroy()
         stop(process)
+
+
+def test_the_managed_planner_process_plans_once_configured_and_activated(process_env, ros_domain,
+                                                                        tmp_path, monkeypatch):
+    """planner_lifecycle_node as a process: configure and activate through lifecycle_msgs'
+    ChangeState (as a lifecycle manager does), then a request is planned."""
+    from lifecycle_msgs.msg import State, Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+
+    process = start("planner_lifecycle_node", process_env, tmp_path / "planner.log",
+                    "-p", "intervals:=4")
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    context = rclpy.Context()
+    rclpy.init(context=context, args=[], domain_id=ros_domain)
+    node = rclpy.create_node("lifecycle_manager", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    change = node.create_client(ChangeState, "/planner_node/change_state")
+    get = node.create_client(GetState, "/planner_node/get_state")
+    results = []
+    node.create_subscription(PlanResult, "plan_result", results.append, QOS["plan_result"])
+    publisher = node.create_publisher(PlanRequest, "plan_request", QOS["plan_request"])
+
+    def wait(condition) -> bool:
+        deadline = time.monotonic() + CYCLE_TIMEOUT
+        while not condition() and time.monotonic() < deadline:
+            assert process.poll() is None, (tmp_path / "planner.log").read_text()
+            executor.spin_once(timeout_sec=0.05)
+        return condition()
+
+    def call(client, request):
+        future = client.call_async(request)
+        assert wait(future.done), (tmp_path / "planner.log").read_text()
+        return future.result()
+
+    try:
+        assert wait(lambda: change.service_is_ready() and get.service_is_ready())
+        assert call(get, GetState.Request()).current_state.id == State.PRIMARY_STATE_UNCONFIGURED
+        for transition in (Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE):
+            assert call(change, ChangeState.Request(transition=Transition(id=transition))).success
+        assert call(get, GetState.Request()).current_state.id == State.PRIMARY_STATE_ACTIVE
+        request = slow_request("managed")
+        request.intervals, request.lambda2 = 4, 50.0
+        assert wait(lambda: publisher.get_subscription_count() > 0)
+        publisher.publish(request)
+        assert wait(lambda: results), (tmp_path / "planner.log").read_text()
+        assert results[0].status == PlanResult.STATUS_SUCCEEDED, results[0].message
+    finally:
+        executor.shutdown(timeout_sec=2.0)
+        node.destroy_node()
+        context.try_shutdown()
+        context.destroy()
+        stop(process)
+    assert "solver ready" in (tmp_path / "planner.log").read_text()

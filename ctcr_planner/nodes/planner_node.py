@@ -38,11 +38,7 @@ velocity of the interval [t_k, t_{k+1}] (the plan's y(t) is piecewise linear, eq
 point velocity 0: a driver holding each point's velocity until the next (zero-order hold, as
 sim_node) passes through every planned y(t_k).
 
-Solvers are cached per m: the default m's (parameter intervals) and the last one used, at most.
-Their model and transcriptions come from the process-wide caches (``Planner(share_builds=True)``):
-a planner node started next to another of the same robot in one process (composed, or the
-in-process tests) builds only its IPOPT instances. Memory: a transcription takes 10-55 MB (m up
-to 200); the cached planners hold at most 4 and the process-wide cache keeps the last 4.
+Solvers: :mod:`.planner_queue`; the managed variant: :mod:`.planner_lifecycle_node`.
 """
 
 from __future__ import annotations
@@ -52,13 +48,12 @@ import time
 from functools import partial
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped, Vector3
+from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
@@ -67,7 +62,7 @@ from ctcr_planner.model.ftl import check_follow_the_leader
 from ctcr_planner.model.joints import joints_to_controls, order_by_name
 from ctcr_planner.msg import PlanProgress, PlanRequest
 from ctcr_planner.msg import PlanResult as PlanResultMsg
-from ctcr_planner.ocp import InvalidProblem, OrientationMode, PlanResult, PlanStatus
+from ctcr_planner.ocp import InvalidProblem, PlanResult, PlanStatus
 from ctcr_planner.ocp.problem import check_controls, validate_problem
 from ctcr_planner.srv import ComputePlan
 
@@ -76,9 +71,9 @@ from .common import (array_parameter, check_choice, declare_parameters, resolve_
 from .deferred_service import DeferredService, PendingCall
 from .diagnostics import Diagnostics, PlannerDiagnostics
 from .plan_action import Caller, PlanActionServer, ServiceCaller
-from .plan_messages import position_array, problem_from_request, z_axis
-from .planner_parameters import (ORIENTATION_MODES, PARAMETERS, TERMINAL_MODES, VOLUME_MEASURES,
-                                 check_request_fields)
+from .plan_messages import position_array, problem_from_request
+from .planner_parameters import (PARAMETERS, TERMINAL_MODES, check_request_fields, path_request,
+                                 request_from_parameters)
 from .planner_queue import NO_CALLER, SHUTTING_DOWN, PlanJob, PlanQueue
 from .topics import COMPUTE_PLAN_SERVICE, PLAN_ACTION, QOS
 
@@ -196,38 +191,12 @@ class PlannerBase(PlanQueue):
         if self._awaiting is not None:
             self._retry_awaiting()
 
-    def _request_from_parameters(self, header: Header, target_pose) -> PlanRequest:
-        """A PlanRequest with the parameters' weights, mode and limits for the tip target
-        ``target_pose`` (geometry_msgs/Pose); raises InvalidProblem for a bad orientation."""
-        p = self._parameter
-        mode = ORIENTATION_MODES[p("orientation_mode")]
-        request = PlanRequest(
-            header=header, target_position=target_pose.position, orientation_mode=int(mode),
-            target_orientation=target_pose.orientation,
-            lambda0=p("lambda0"), lambda1=0.0, lambda2=p("lambda2"), lambda3=p("lambda3"),
-            lambda_orientation=p("lambda_orientation"),
-            volume_measure=int(VOLUME_MEASURES[p("volume_measure")]),
-            intervals=p("intervals"), length_unit=p("length_unit"),
-            position_tolerance=p("position_tolerance"), time_limit=p("time_limit"))
-        if mode == OrientationMode.TANGENT:
-            tangent = z_axis("target orientation", target_pose.orientation)
-            request.target_tangent = Vector3(x=tangent[0], y=tangent[1], z=tangent[2])
-        return request
-
-    def _path_request(self, msg: Path) -> PlanRequest:
-        if not msg.poses:
-            raise InvalidProblem("target_path: the path is empty (at least one pose is needed)")
-        request = self._request_from_parameters(msg.header, msg.poses[-1].pose)
-        request.path = msg
-        request.path_has_tangents = request.lambda_orientation > 0
-        request.lambda1 = self._parameter("lambda1")
-        return request
-
     def _on_target_pose(self, msg: PoseStamped) -> None:
-        self._handle("target_pose", lambda: self._request_from_parameters(msg.header, msg.pose))
+        self._handle("target_pose", lambda: request_from_parameters(self._parameter, msg.header,
+                                                                  msg.pose))
 
     def _on_target_path(self, msg: Path) -> None:
-        self._handle("target_path", lambda: self._path_request(msg))
+        self._handle("target_path", lambda: path_request(self._parameter, msg))
 
     def _on_plan_request(self, msg: PlanRequest) -> None:
         self._handle("plan_request", lambda: msg)
@@ -250,13 +219,13 @@ class PlannerBase(PlanQueue):
         received = time.monotonic()
         unsolved = self._unsolved_job(f"plan-{next(self._ids)}", received, caller)
         try:
+            request = make_request()
+            unsolved.request_id = request.request_id or unsolved.request_id
             if self._refusal is not None:
                 raise InvalidProblem(f"refused: {self._refusal}")
-            request = make_request()
         except InvalidProblem as exc:
             self._reject(unsolved, exc)
             return
-        unsolved.request_id = request.request_id or unsolved.request_id
         self.get_logger().info(
             f"request {unsolved.request_id} from {source}: target "
             f"{np.round(position_array(request.target_position), 4).tolist()} m, "

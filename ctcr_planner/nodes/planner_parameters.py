@@ -1,6 +1,7 @@
 """planner_node's declared parameters (one table: declarations, ``--help``, and the ranges that
-the PlanRequest fields standing for a parameter are checked against), and the checks of a
-PlanRequest that need no node state.
+the PlanRequest fields standing for a parameter are checked against), the checks of a
+PlanRequest that need no node state, and the PlanRequests of the topics that take their weights,
+modes and limits from the parameters (target_pose, target_path).
 
 Units: SI (m, rad, s); the objective's weights refer to ``length_unit``.
 """
@@ -8,12 +9,16 @@ Units: SI (m, rad, s); the objective's weights refer to ``length_unit``.
 from __future__ import annotations
 
 import numpy as np
+from geometry_msgs.msg import Vector3
+from nav_msgs.msg import Path
+from std_msgs.msg import Header
 
 from ctcr_planner.msg import PlanRequest
 from ctcr_planner.ocp import InvalidProblem, OrientationMode, TerminalMode, VolumeMeasure
 from ctcr_planner.ocp.problem import NAVIGATION_DISTANCE_SMOOTHING
 
 from .common import DEFAULT_ROBOT_FILE, ParamSpec, check_range
+from .plan_messages import z_axis
 
 WEIGHT_RANGE = (0.0, 1e6)
 MAX_INTERVALS = 200
@@ -88,3 +93,34 @@ def check_request_fields(request: PlanRequest, frame: str) -> None:
         reason = value and check_range(PARAMETERS, name, value)
         if reason:
             raise InvalidProblem(f"{reason} (0: the planner's parameter)")
+
+
+def request_from_parameters(parameter, header: Header, target_pose) -> PlanRequest:
+    """A PlanRequest with the parameters' weights, mode and limits (``parameter(name)``: a value)
+    for the tip target ``target_pose`` (geometry_msgs/Pose); raises InvalidProblem for a bad
+    orientation."""
+    p = parameter
+    mode = ORIENTATION_MODES[p("orientation_mode")]
+    request = PlanRequest(
+        header=header, target_position=target_pose.position, orientation_mode=int(mode),
+        target_orientation=target_pose.orientation,
+        lambda0=p("lambda0"), lambda1=0.0, lambda2=p("lambda2"), lambda3=p("lambda3"),
+        lambda_orientation=p("lambda_orientation"),
+        volume_measure=int(VOLUME_MEASURES[p("volume_measure")]),
+        intervals=p("intervals"), length_unit=p("length_unit"),
+        position_tolerance=p("position_tolerance"), time_limit=p("time_limit"))
+    if mode == OrientationMode.TANGENT:
+        tangent = z_axis("target orientation", target_pose.orientation)
+        request.target_tangent = Vector3(x=tangent[0], y=tangent[1], z=tangent[2])
+    return request
+
+
+def path_request(parameter, msg: Path) -> PlanRequest:
+    """The PlanRequest of a target_path message: the last pose is the target, lambda1 applies."""
+    if not msg.poses:
+        raise InvalidProblem("target_path: the path is empty (at least one pose is needed)")
+    request = request_from_parameters(parameter, msg.header, msg.poses[-1].pose)
+    request.path = msg
+    request.path_has_tangents = request.lambda_orientation > 0
+    request.lambda1 = parameter("lambda1")
+    return request

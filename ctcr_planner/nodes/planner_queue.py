@@ -5,6 +5,12 @@ length one: a new job replaces the queued one (answered PREEMPTED) and asks the 
 stop at its next solver iteration (the iteration callback returns the job's ``stop`` status). The
 worker solves one job at a time and answers it: its trajectory and markers, then its one
 PlanResult, then its :class:`~.plan_action.Caller` (service response, action result).
+
+Solvers are cached per m: the default m's (parameter intervals) and the last one used, at most.
+Their model and transcriptions come from the process-wide caches (``Planner(share_builds=True)``):
+a planner node started next to another of the same robot in one process (composed, or the
+in-process tests) builds only its IPOPT instances. Memory: a transcription takes 10-55 MB (m up
+to 200); the cached planners hold at most 4 and the process-wide cache keeps the last 4.
 """
 
 from __future__ import annotations
