@@ -2,8 +2,11 @@
 #
 # On a fresh machine this creates the venv (.venv, or $CTCR_VENV), installs the pinned
 # requirements and builds/installs the package (rosidl interfaces, launchers, share files) with
-# `pip install --no-build-isolation .`. Each step reruns only when its inputs changed (content
-# hashes stored in the venv), so a set-up environment costs well under a second.
+# `pip install --no-build-isolation .`, and Foxglove's bag readers for the tests (npm ci into
+# $CTCR_VENV/foxglove; without npm or its registry that step only says so, and the test that
+# needs them skips, or fails if npm ci failed otherwise). Each step reruns only when its inputs
+# changed (content hashes stored in the venv), so a set-up environment costs well under a second
+# and needs no network.
 
 CTCR_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 CTCR_VENV="${CTCR_VENV:-$CTCR_ROOT/.venv}"
@@ -40,7 +43,37 @@ ctcr_setup() {
       || { echo "[env] package build failed; log: $CTCR_VENV/.ctcr-build.log" >&2; tail -n 30 "$CTCR_VENV/.ctcr-build.log" >&2; return 1; }
     echo "$want" > "$stamp"
   fi
+  want="$(ctcr_hash test/foxglove/package.json test/foxglove/package-lock.json)"
+  stamp="$CTCR_VENV/.ctcr-npm.sha256"
+  if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+    if ctcr_npm_install || [ "$(cat "$CTCR_VENV/.ctcr-npm.status")" = "$CTCR_NPM_UNREACHABLE" ]; then
+      echo "$want" > "$stamp"
+    fi
+  fi
 }
+
+ctcr_npm_install() {  # Foxglove's bag readers (test/foxglove/package-lock.json) into $CTCR_VENV/foxglove
+  local dir="$CTCR_VENV/foxglove" reason
+  rm -f "$CTCR_VENV/.ctcr-npm.status"
+  if ! command -v npm > /dev/null; then
+    reason="npm is not installed"
+  else
+    echo "[env] installing Foxglove's MCAP and ROS 2 readers (npm ci, pinned by test/foxglove/package-lock.json)" >&2
+    mkdir -p "$dir" && cp "$CTCR_ROOT/test/foxglove/package.json" "$CTCR_ROOT/test/foxglove/package-lock.json" "$dir/" \
+      && (cd "$dir" && timeout 600 npm ci --prefer-offline --no-audit --no-fund --loglevel=error > "$CTCR_VENV/.ctcr-npm.log" 2>&1) \
+      && return 0
+    if (cd "$dir" && timeout 30 npm ping > /dev/null 2>&1); then
+      reason="npm ci failed (log: $CTCR_VENV/.ctcr-npm.log)"
+    else
+      reason="$CTCR_NPM_UNREACHABLE"
+    fi
+  fi
+  echo "$reason" > "$CTCR_VENV/.ctcr-npm.status"
+  echo "[env] $reason: the tests cannot read bags with Foxglove's libraries (to retry: rm" \
+    "$CTCR_VENV/.ctcr-npm.sha256 and source scripts/env.sh)" >&2
+  return 1
+}
+CTCR_NPM_UNREACHABLE="the npm registry is unreachable"   # tried once per lock file: not again
 
 # One set-up at a time (several shells or test workers may source this at once).
 ( flock -w 900 9 || { echo "[env] timed out waiting for $CTCR_VENV.lock" >&2; exit 1; }; ctcr_setup ) 9>"$CTCR_VENV.lock" \

@@ -526,3 +526,15 @@ def test_request_carries_the_example_problem(name):
     else:
         np.testing.assert_allclose(resample_directions(back.path_tangents, m),
                                    resample_directions(problem.path_tangents, m), atol=1e-12)
+
+
+@shares_short_run
+def test_foxglove_reads_the_demo_bag_as_rosbags_does(short_run):
+    """Foxglove's own libraries (test/foxglove_reader.py): every channel's schema parses, every
+    message of every topic deserializes to the values rosbags reads."""
+    from foxglove_reader import assert_foxglove_reads_as_rosbags
+
+    demo, status, run_dir, _ = short_run
+    assert status == 0, demo.output
+    counts = assert_foxglove_reads_as_rosbags(run_dir / "bag")
+    assert {"/plan_result", "/planned_trajectory", "/joint_states", "/diagnostics"} <= set(counts)
