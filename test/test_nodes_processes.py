@@ -234,6 +234,33 @@ def iterations_running(context, process: subprocess.Popen) -> bool:
 
 # ---- the plan action from another process ------------------------------------------------------
 
+class Peer:
+    """A node of the test on the run's domain (localhost discovery), next to a node ``process``
+    whose log is ``log`` (a wait fails with the log if the process dies)."""
+
+    def __init__(self, name: str, ros_domain: int, process: subprocess.Popen, log: Path):
+        self.process, self.log = process, log
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, args=[], domain_id=ros_domain)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, condition) -> bool:
+        deadline = time.monotonic() + CYCLE_TIMEOUT
+        while not condition() and time.monotonic() < deadline:
+            assert self.process.poll() is None, self.log.read_text()
+            self.executor.spin_once(timeout_sec=0.05)
+        return condition()
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=2.0)
+        self.node.destroy_node()
+        self.context.try_shutdown()
+        self.context.destroy()
+        stop(self.process)
+
+
 def slow_request(request_id: str) -> PlanRequest:
     """A request whose solve takes many iterations (m = 60, lambda2 = 200): still running when the
     test acts on it after its first feedback."""
@@ -255,23 +282,15 @@ def test_the_plan_action_from_another_process(process_env, ros_domain, tmp_path,
     from ctcr_planner.action import Plan
     from ctcr_planner.nodes.topics import PLAN_ACTION
 
-    process = start("planner_node", process_env, tmp_path / "planner.log", "-p", "intervals:=4")
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    context = rclpy.Context()
-    rclpy.init(context=context, args=[], domain_id=ros_domain)
-    node = rclpy.create_node("action_test_user", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    client = ActionClient(node, Plan, PLAN_ACTION, feedback_sub_qos_profile=QOS["plan_progress"])
+    log = tmp_path / "planner.log"
+    peer = Peer("action_test_user", ros_domain,
+                start("planner_node", process_env, log, "-p", "intervals:=4"), log)
+    spin_until = peer.spin_until
+    client = ActionClient(peer.node, Plan, PLAN_ACTION,
+                          feedback_sub_qos_profile=QOS["plan_progress"])
     results, feedback = [], {}
-    node.create_subscription(PlanResult, "plan_result", results.append, QOS["plan_result"])
-
-    def spin_until(condition) -> bool:
-        deadline = time.monotonic() + CYCLE_TIMEOUT
-        while not condition() and time.monotonic() < deadline:
-            assert process.poll() is None, (tmp_path / "planner.log").read_text()
-            executor.spin_once(timeout_sec=0.05)
-        return condition()
+    peer.node.create_subscription(PlanResult, "plan_result", results.append, QOS["plan_result"])
 
     def send(request):
         kept = feedback.setdefault(request.request_id, [])
@@ -282,11 +301,11 @@ def test_the_plan_action_from_another_process(process_env, ros_domain, tmp_path,
 
     def outcome(handle):
         future = handle.get_result_async()
-        assert spin_until(future.done), (tmp_path / "planner.log").read_text()
+        assert spin_until(future.done), log.read_text()
         return future.result().status, future.result().result.result
 
     try:
-        assert spin_until(client.server_is_ready), (tmp_path / "planner.log").read_text()
+        assert spin_until(client.server_is_ready), log.read_text()
         first = send(slow_request("first"))
         assert spin_until(lambda: feedback["first"]), "no feedback of the running goal"
         fast = slow_request("fast")
@@ -309,11 +328,7 @@ def test_the_plan_action_from_another_process(process_env, ros_domain, tmp_path,
         assert (status, result.status) == (GoalStatus.STATUS_CANCELED, PlanResult.STATUS_CANCELLED)
     finally:
         client.destroy()
-        executor.shutdown(timeout_sec=2.0)
-        node.destroy_node()
-        context.try_shutdown()
-        context.destroy()
-        stop(process)
+        peer.close()
 
 
 def test_the_managed_planner_process_plans_once_configured_and_activated(process_env, ros_domain,
@@ -323,30 +338,20 @@ def test_the_managed_planner_process_plans_once_configured_and_activated(process
     from lifecycle_msgs.msg import State, Transition
     from lifecycle_msgs.srv import ChangeState, GetState
 
-    process = start("planner_lifecycle_node", process_env, tmp_path / "planner.log",
-                    "-p", "intervals:=4")
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    context = rclpy.Context()
-    rclpy.init(context=context, args=[], domain_id=ros_domain)
-    node = rclpy.create_node("lifecycle_manager", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
+    log = tmp_path / "planner.log"
+    peer = Peer("lifecycle_manager", ros_domain,
+                start("planner_lifecycle_node", process_env, log, "-p", "intervals:=4"), log)
+    wait, node = peer.spin_until, peer.node
     change = node.create_client(ChangeState, "/planner_node/change_state")
     get = node.create_client(GetState, "/planner_node/get_state")
     results = []
     node.create_subscription(PlanResult, "plan_result", results.append, QOS["plan_result"])
     publisher = node.create_publisher(PlanRequest, "plan_request", QOS["plan_request"])
 
-    def wait(condition) -> bool:
-        deadline = time.monotonic() + CYCLE_TIMEOUT
-        while not condition() and time.monotonic() < deadline:
-            assert process.poll() is None, (tmp_path / "planner.log").read_text()
-            executor.spin_once(timeout_sec=0.05)
-        return condition()
-
     def call(client, request):
         future = client.call_async(request)
-        assert wait(future.done), (tmp_path / "planner.log").read_text()
+        assert wait(future.done), log.read_text()
         return future.result()
 
     try:
@@ -359,12 +364,8 @@ def test_the_managed_planner_process_plans_once_configured_and_activated(process
         request.intervals, request.lambda2 = 4, 50.0
         assert wait(lambda: publisher.get_subscription_count() > 0)
         publisher.publish(request)
-        assert wait(lambda: results), (tmp_path / "planner.log").read_text()
+        assert wait(lambda: results), log.read_text()
         assert results[0].status == PlanResult.STATUS_SUCCEEDED, results[0].message
     finally:
-        executor.shutdown(timeout_sec=2.0)
-        node.destroy_node()
-        context.try_shutdown()
-        context.destroy()
-        stop(process)
-    assert "solver ready" in (tmp_path / "planner.log").read_text()
+        peer.close()
+    assert "solver ready" in log.read_text()
