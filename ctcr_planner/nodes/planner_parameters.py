@@ -51,6 +51,9 @@ PARAMETERS = (
     ParamSpec("state_timeout", 2.0,
               "how long a request waits for the first joint_states before it is rejected [s]",
               (0.0, 60.0)),
+    ParamSpec("state_max_age", 1.0,
+              "a joint state received longer ago [s] is not used (its driver stopped or restarts): "
+              "a request waits for a newer one as for the first; 0: any age", (0.0, 3600.0)),
     ParamSpec("trajectory_duration", 5.0,
               "duration of the published trajectory: time_from_start = t * duration [s]",
               (0.01, 3600.0)),
