@@ -23,6 +23,8 @@ from pathlib import Path
 
 import pytest
 
+from ctcr_planner.ros2_run import EXECUTABLES
+
 REPO = Path(__file__).resolve().parents[1]
 
 CHECK_INSTALL = textwrap.dedent("""
@@ -32,10 +34,14 @@ CHECK_INSTALL = textwrap.dedent("""
     import ctcr_planner.msg as msg
     from ctcr_planner.msg import PlanRequest, PlanResult
     from ctcr_planner.srv import ComputePlan
+    from ctcr_planner.action import Plan
     import rclpy
+    from rclpy.action import ActionServer
     rclpy.init()
     node = rclpy.create_node("colcon_check")
     node.create_publisher(PlanResult, "plan_result", 1)  # loads the typesupport libraries
+    ActionServer(node, Plan, "plan", lambda goal: Plan.Result()).destroy()
+    assert Plan.Goal().request.__class__ is PlanRequest
     node.destroy_node()
     rclpy.shutdown()
     print(get_package_prefix("ctcr_planner"))
@@ -89,7 +95,7 @@ def test_colcon_build_installs_importable_interfaces(workspace, mode):
         build = colcon_build(workspace, *mode)
     assert build.returncode == 0, build.stdout[-4000:] + build.stderr[-2000:]
     install = workspace / "install" / "ctcr_planner"
-    for executable in ("planner_node", "sim_node", "recorder_node", "replay_node"):
+    for executable in EXECUTABLES:
         launcher = install / "lib" / "ctcr_planner" / executable
         assert os.access(launcher, os.X_OK), f"{launcher} is not executable"
     checked = run_in_sourced_install(workspace, CHECK_INSTALL)
