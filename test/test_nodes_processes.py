@@ -23,7 +23,7 @@ from ctcr_planner.nodes.sim_node import PAPER_INITIAL_CONTROLS
 from ctcr_planner.nodes.topics import QOS
 from ctcr_planner.ros2_run import PACKAGE, ros2_run_executable
 
-NODES = ("planner_node", "sim_node")
+NODES = ("planner_node", "planner_lifecycle_node", "sim_node")
 CYCLE_TIMEOUT = 120.0    # s: two interpreter start-ups, the NLP build, the solve, the execution
 
 
@@ -50,11 +50,14 @@ def test_bag_nodes_answer_help_without_starting(executable, parameter, process_e
     assert list(tmp_path.iterdir()) == [], "--help started recording"
 
 
-def start(executable: str, env: dict, log: Path, *ros_args: str) -> subprocess.Popen:
-    """The installed launcher with the package's config file, in its own process group."""
-    params = Path(get_package_share_directory(PACKAGE)) / "config" / f"{executable.split('_')[0]}.yaml"
-    return subprocess.Popen([str(ros2_run_executable(PACKAGE, executable)), "--ros-args",
-                             "--params-file", str(params), *ros_args],
+def start(executable: str, env: dict, log: Path, *ros_args: str,
+          prefix: tuple[str, ...] = ()) -> subprocess.Popen:
+    """The installed launcher with the package's config file (if it has one), in its own process
+    group; after ``prefix`` if given (e.g. ``ip netns exec NAME``, which execs the launcher)."""
+    config = Path(get_package_share_directory(PACKAGE)) / "config" / f"{executable.split('_')[0]}.yaml"
+    params = ("--params-file", str(config)) if config.is_file() else ()
+    return subprocess.Popen([*prefix, str(ros2_run_executable(PACKAGE, executable)), "--ros-args",
+                             *params, *ros_args],
                             env=env, stdout=log.open("w"), stderr=subprocess.STDOUT,
                             start_new_session=True)
 
@@ -230,3 +233,142 @@ def iterations_running(context, process: subprocess.Popen) -> bool:
     finally:
         executor.shutdown(timeout_sec=2.0)
         node.destroy_node()
+
+
+# ---- the plan action from another process ------------------------------------------------------
+
+class Peer:
+    """A node of the test on the run's domain (localhost discovery), next to a node ``process``
+    whose log is ``log`` (a wait fails with the log if the process dies)."""
+
+    def __init__(self, name: str, ros_domain: int, process: subprocess.Popen, log: Path):
+        self.process, self.log = process, log
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, args=[], domain_id=ros_domain)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, condition) -> bool:
+        deadline = time.monotonic() + CYCLE_TIMEOUT
+        while not condition() and time.monotonic() < deadline:
+            assert self.process.poll() is None, self.log.read_text()
+            self.executor.spin_once(timeout_sec=0.05)
+        return condition()
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=2.0)
+        self.node.destroy_node()
+        self.context.try_shutdown()
+        self.context.destroy()
+        stop(self.process)
+
+
+def slow_request(request_id: str) -> PlanRequest:
+    """A request whose solve takes many iterations (m = 60, lambda2 = 200): still running when the
+    test acts on it after its first feedback."""
+    request = PlanRequest(request_id=request_id, intervals=60, lambda0=400.0, lambda2=200.0,
+                          lambda3=5.0, length_unit=0.1, position_tolerance=0.01, time_limit=120.0,
+                          terminal_mode=PlanRequest.TERMINAL_PENALTY,
+                          initial_controls=PAPER_INITIAL_CONTROLS)
+    request.header.frame_id = "ctcr_base"
+    request.target_position.x, request.target_position.z = -0.04, 0.10
+    return request
+
+
+def test_the_plan_action_from_another_process(process_env, ros_domain, tmp_path, monkeypatch):
+    """An ActionClient on the run's domain: a second goal preempts a running one, the goal gets
+    feedback per iteration and the plan_result topic's result, a cancel mid-solve CANCELLED."""
+    from action_msgs.msg import GoalStatus
+    from rclpy.action import ActionClient
+
+    from ctcr_planner.action import Plan
+    from ctcr_planner.nodes.topics import PLAN_ACTION
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    log = tmp_path / "planner.log"
+    peer = Peer("action_test_user", ros_domain,
+                start("planner_node", process_env, log, "-p", "intervals:=4"), log)
+    spin_until = peer.spin_until
+    client = ActionClient(peer.node, Plan, PLAN_ACTION,
+                          feedback_sub_qos_profile=QOS["plan_progress"])
+    results, feedback = [], {}
+    peer.node.create_subscription(PlanResult, "plan_result", results.append, QOS["plan_result"])
+
+    def send(request):
+        kept = feedback.setdefault(request.request_id, [])
+        sent = client.send_goal_async(Plan.Goal(request=request),
+                                      feedback_callback=lambda m: kept.append(m.feedback.progress))
+        assert spin_until(sent.done) and sent.result().accepted
+        return sent.result()
+
+    def outcome(handle):
+        future = handle.get_result_async()
+        assert spin_until(future.done), log.read_text()
+        return future.result().status, future.result().result.result
+
+    try:
+        assert spin_until(client.server_is_ready), log.read_text()
+        first = send(slow_request("first"))
+        assert spin_until(lambda: feedback["first"]), "no feedback of the running goal"
+        fast = slow_request("fast")
+        fast.intervals, fast.lambda2 = 4, 50.0
+        second = send(fast)
+        status, result = outcome(first)
+        assert (status, result.status) == (GoalStatus.STATUS_ABORTED, PlanResult.STATUS_PREEMPTED)
+        status, result = outcome(second)
+        assert (status, result.status) == (GoalStatus.STATUS_SUCCEEDED,
+                                           PlanResult.STATUS_SUCCEEDED), result.message
+        assert spin_until(lambda: any(r.request_id == "fast" for r in results))
+        assert result == next(r for r in results if r.request_id == "fast")
+        assert [p.iteration for p in feedback["fast"]] == list(range(result.iterations + 1))
+
+        third = send(slow_request("cancelled"))
+        assert spin_until(lambda: feedback["cancelled"]), "no feedback of the third goal"
+        cancel = third.cancel_goal_async()
+        assert spin_until(cancel.done) and len(cancel.result().goals_canceling) == 1
+        status, result = outcome(third)
+        assert (status, result.status) == (GoalStatus.STATUS_CANCELED, PlanResult.STATUS_CANCELLED)
+    finally:
+        client.destroy()
+        peer.close()
+
+
+def test_the_managed_planner_process_plans_once_configured_and_activated(process_env, ros_domain,
+                                                                        tmp_path, monkeypatch):
+    """planner_lifecycle_node as a process: configure and activate through lifecycle_msgs'
+    ChangeState (as a lifecycle manager does), then a request is planned."""
+    from lifecycle_msgs.msg import State, Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    log = tmp_path / "planner.log"
+    peer = Peer("lifecycle_manager", ros_domain,
+                start("planner_lifecycle_node", process_env, log, "-p", "intervals:=4"), log)
+    wait, node = peer.spin_until, peer.node
+    change = node.create_client(ChangeState, "/planner_node/change_state")
+    get = node.create_client(GetState, "/planner_node/get_state")
+    results = []
+    node.create_subscription(PlanResult, "plan_result", results.append, QOS["plan_result"])
+    publisher = node.create_publisher(PlanRequest, "plan_request", QOS["plan_request"])
+
+    def call(client, request):
+        future = client.call_async(request)
+        assert wait(future.done), log.read_text()
+        return future.result()
+
+    try:
+        assert wait(lambda: change.service_is_ready() and get.service_is_ready())
+        assert call(get, GetState.Request()).current_state.id == State.PRIMARY_STATE_UNCONFIGURED
+        for transition in (Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE):
+            assert call(change, ChangeState.Request(transition=Transition(id=transition))).success
+        assert call(get, GetState.Request()).current_state.id == State.PRIMARY_STATE_ACTIVE
+        request = slow_request("managed")
+        request.intervals, request.lambda2 = 4, 50.0
+        assert wait(lambda: publisher.get_subscription_count() > 0)
+        publisher.publish(request)
+        assert wait(lambda: results), log.read_text()
+        assert results[0].status == PlanResult.STATUS_SUCCEEDED, results[0].message
+    finally:
+        peer.close()
+    assert "solver ready" in log.read_text()

@@ -36,6 +36,7 @@ QOS = {
     "tip_pose": _profile(10),
     "execution_status": _profile(10, latched=True),
     "recording_status": _profile(1, latched=True),
+    "diagnostics": _profile(10),   # /diagnostics, as diagnostic_updater publishes it
 }
 
 # recorder_node's RecordingStatus, private to the node: /recorder/status under its default name.
@@ -46,3 +47,4 @@ RECORDING_STATUS_TOPIC = "~/status"
 EXECUTED_TRAJECTORY_QOS = _profile(1)
 
 COMPUTE_PLAN_SERVICE = "compute_plan"
+PLAN_ACTION = "plan"
