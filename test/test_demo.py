@@ -554,7 +554,7 @@ def test_foxglove_reads_the_demo_bag_as_rosbags_does(short_run):
     message of every topic deserializes to the values rosbags reads."""
     from foxglove_reader import assert_foxglove_reads_as_rosbags
 
-    demo, status, run_dir, _ = short_run
+    demo, status, run_dir = short_run
     assert status == 0, demo.output
     counts = assert_foxglove_reads_as_rosbags(run_dir / "bag")
     assert {"/plan_result", "/planned_trajectory", "/joint_states", "/diagnostics"} <= set(counts)

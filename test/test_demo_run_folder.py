@@ -62,7 +62,8 @@ def test_results_are_the_message_field_by_field_and_the_summary(tmp_path):
     assert "NaN" not in text and "Infinity" not in text        # strict JSON
     assert json.loads(text) == summary
     assert list(summary) == ["example", "status", "message", "request_id", "objective", "m1", "j1",
-                             "j2", "j3", "tip_position_error", "tip_tangent_error", "iterations",
+                             "j2", "j3", "tip_position_error", "tip_tangent_error", "stability_margin",
+                             "iterations",
                              "solve_time", "execution_time", "time_to_result", "length_unit",
                              "target_position", "ros_domain_id", "run_folder", "bag"]
     assert summary["j2"] is None and summary["tip_tangent_error"] is None
