@@ -17,6 +17,7 @@ from rclpy.parameter import Parameter
 from scipy.integrate import cumulative_trapezoid
 
 from ctcr_planner.model import load_robot, shared_model
+from ctcr_planner.model.continuation import follow
 from ctcr_planner.model.joints import controls_to_joints, joint_names
 from ctcr_planner.msg import ExecutionStatus
 from ctcr_planner.nodes.topics import QOS
@@ -98,6 +99,39 @@ def test_the_branch_of_the_start_ends_at_a_fold_between_pi_plus_070_and_072():
     # against scipy's): no other branch to stay on there
     model = shared_model(ROBOT)
     assert len(model.equilibria(START)) == len(model.equilibria(THROUGH_THE_FOLD)) == 1
+
+
+def test_a_single_step_across_the_fold_is_still_a_snap_at_the_fold():
+    """From pi + 0.6 to pi + 1.0 in one step Newton lands directly on the other stable branch (its
+    beta(0) jumps): follow halves the step down to the fold, which the FE energy puts between
+    pi + 0.70 and pi + 0.72 (test above), and reports the snap there."""
+    model = shared_model(ROBOT)
+    start = along(START, -1.0, 0.6)
+    end = np.array([0.05, 0.12, 0.0, np.pi + 1.0])
+    jumped = model.newton(end, model.beta0(start))
+    assert jumped is not None and jumped.stable   # a stable equilibrium: no failure to see
+    followed = follow(model, start, end, steps=1)
+    assert len(followed.snaps) == 1
+    assert 0.70 < followed.snaps[0].controls[3] - np.pi < 0.72
+    assert followed.snaps[0].before.stability_margin < 0.05   # within 0.4 mrad of the fold
+
+
+def test_the_margin_crossing_zero_leaves_the_branch_where_the_closed_form_says():
+    """Straight-opposed (relative rotation pi) and extending tube 2: the planar equilibrium goes
+    on existing but loses its stability at the critical overlap L* = pi / (2 sqrt(c)) = 0.0795 m
+    (det G(0) = cos(sqrt(c) l_2), issue 16). Followed from 0.07 to 0.09 m, the robot leaves it
+    there for one of the two twisted stable branches: a snap at L*, and a stable end state."""
+    t1, t2 = ROBOT.tubes
+    c = (15.0 * 20.0 * t1.K11 * t2.K11 / (t1.K11 + t2.K11) * (1 / t1.K33 + 1 / t2.K33))
+    critical = np.pi / (2 * np.sqrt(c))
+    model = shared_model(ROBOT)
+    start = model.solve([0.05, 0.07, 0.0, np.pi])
+    assert np.abs(start.alpha - np.pi).max() < 1e-9      # the planar one, the only one there
+    followed = follow(model, start, [0.05, 0.09, 0.0, np.pi])
+    assert len(followed.snaps) == 1
+    assert followed.snaps[0].controls[1] == pytest.approx(critical, abs=2e-4)
+    assert followed.backbone.stable and min(followed.margins) >= 0
+    assert np.abs(followed.backbone.alpha - np.pi).max() > 0.1   # twisted now
 
 
 def reference_tip(y, model_guess) -> np.ndarray:
