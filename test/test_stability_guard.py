@@ -9,7 +9,7 @@ import pytest
 from ctcr_planner.model import load_robot
 from ctcr_planner.ocp import Planner, PlanProblem, PlanResult, PlanStatus, Weights
 from ctcr_planner.ocp.examples import EXAMPLES_DIR, load_example
-from ctcr_planner.ocp.planner import can_snap
+from ctcr_planner.ocp.verification import can_snap
 from ctcr_planner.model.robot import Robot
 
 ROBOT = load_robot("config/robots/high_curvature.yaml")
@@ -52,7 +52,9 @@ def test_unguarded_plan_passes_an_unstable_state_the_guarded_one_does_not(planne
     assert unguarded.status == PlanStatus.UNSTABLE, unguarded.message
     assert unguarded.stability_margin < 0 and "margin" in unguarded.message
     guarded = planner.solve(turning_request(planner, 0.12, 0.7, guard=True, delta=delta))
-    assert guarded.status.has_plan, guarded.message
+    # penalty mode: the guarded optimum ends 5-8 mm off the target across the band, the best
+    # stable plan it finds (UNREACHABLE is the contract, not a plan that snaps)
+    assert guarded.status == PlanStatus.UNREACHABLE, guarded.message
     margins, jump = followed_margins(planner, guarded)
     assert jump <= 1e-6
     nodes = np.array([b.stability_margin for b in guarded.backbones])
@@ -117,6 +119,6 @@ def test_continuation_check_catches_a_snap_into_a_unique_equilibrium(planner):
                                                        there.stability_margin) >= DELTA
     result = PlanResult(status=PlanStatus.SUCCEEDED, message="", times=np.array([0.0, 1.0]),
                         controls=np.array([here.y, there.y]), backbones=[here, there])
-    failure, lowest = planner._continuation_check(result, DELTA / 2)
+    failure, lowest = planner.verifier.continuation_check(result, DELTA / 2)
     assert "leaves the stable branch" in failure and "snap" in failure, failure
     assert 0 < lowest < DELTA / 2   # the branch's margin falls to its fold
