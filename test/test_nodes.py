@@ -582,7 +582,11 @@ def test_the_initial_condition_is_the_last_good_joint_state(ros):
     joint_pub.publish(joint_state(start))
     assert ros.spin_until(lambda: graph.planner._joint_controls is not None)
     graph.publish("target_pose", pose(TARGET_6_1))
-    result = graph.next_result()
+    assert_planned_from(graph.next_result(), start)
+
+
+def assert_planned_from(result, start):
+    """The result is SUCCEEDED and its trajectory starts at the controls ``start``."""
     assert result.status == PlanResult.STATUS_SUCCEEDED, result.message
     first = result.points[0]
     np.testing.assert_allclose(np.concatenate([first.segment_lengths, first.rotations]), start,
@@ -605,11 +609,7 @@ def test_a_joint_state_older_than_state_max_age_is_not_planned_from(ros):
         f"planned from the old state: {graph.received['plan_result']}"
     start = np.array(PAPER_INITIAL_CONTROLS) + [0.0, 0.0, 0.005, 0.0, 0.0, 0.1]
     joint_pub.publish(joint_state(start))
-    result = graph.next_result()
-    assert result.status == PlanResult.STATUS_SUCCEEDED, result.message
-    first = result.points[0]
-    np.testing.assert_allclose(np.concatenate([first.segment_lengths, first.rotations]), start,
-                               atol=1e-12)
+    assert_planned_from(graph.next_result(), start)
 
 
 def test_a_solve_stopped_by_its_time_limit_gives_the_last_iterate_and_no_trajectory(ros):
