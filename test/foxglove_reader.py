@@ -84,15 +84,25 @@ def plain(value):
     return value
 
 
+def in_log_order(messages: list) -> list:
+    """(log_time, message) pairs sorted by log time, ties by the message's JSON text."""
+    return sorted(messages, key=lambda item: (item[0], json.dumps(item[1], sort_keys=True)))
+
+
 def assert_foxglove_reads_as_rosbags(bag_dir: Path) -> dict[str, int]:
     """Every channel's schema parses and every message of every topic deserializes with Foxglove's
     libraries, to the values (and log times) rosbags reads; the message count per topic."""
     mcap = next(bag_dir.glob("*.mcap"))
     foxglove_schemas, foxglove = read_with_foxglove(mcap)
     rosbags_schemas, rosbags = read_with_rosbags(bag_dir)
-    assert foxglove_schemas == rosbags_schemas
+    # A channel registered after the last chunk's messages (a topic discovered at shutdown, no
+    # message) is only in the summary section, which Foxglove's stream reader does not yield.
+    assert {t: rosbags_schemas[t] for t in rosbags} == {t: foxglove_schemas.get(t) for t in rosbags}
+    assert set(foxglove_schemas) <= set(rosbags_schemas)
     assert {t: len(m) for t, m in foxglove.items()} == {t: len(m) for t, m in rosbags.items()}
     for topic, messages in rosbags.items():
-        for k, (expected, got) in enumerate(zip(messages, foxglove[topic])):
+        # rosbags yields messages by log time, Foxglove's stream reader in file order (a message
+        # may be written after one logged later: several callbacks write), so both are sorted.
+        for k, (expected, got) in enumerate(zip(in_log_order(messages), in_log_order(foxglove[topic]))):
             assert got == expected, f"{topic} message {k}: Foxglove {got} != rosbags {expected}"
     return {topic: len(messages) for topic, messages in rosbags.items()}
