@@ -27,6 +27,9 @@ string[] clamped_joints
 # continuation along the joint path; stability_margin is min_s det G of that equilibrium now
 # (1 for uncoupled tubes, 0 at a fold, < 0 unstable; NaN if no equilibrium is known).
 float64 stability_margin
+# The lowest stability_margin of the equilibria followed during this trajectory, at every
+# continuation step (not only at the published statuses): how close it came to a fold.
+float64 lowest_stability_margin
 # Snaps during this trajectory: the stable branch the robot was on ended at a fold and it jumped
 # to another stable equilibrium (each also logged as a warning). 0: none.
 uint32 snap_count

@@ -155,9 +155,10 @@ def test_turning_through_the_fold_reports_one_snap_with_its_tip_jump(ros):
     y = on_branch.y
     expected = np.linalg.norm(reference_tip(y, landing) - reference_tip(y, on_branch))
     assert final.snap_tip_jump == pytest.approx(expected, abs=5e-3) and expected > 0.15
-    executing = [s for s in sim.statuses if s.state == ExecutionStatus.STATE_EXECUTING]
-    before = [s.stability_margin for s in executing if s.snap_count == 0]
-    assert min(before) < 0.5 and all(m > 0 for m in before)   # the margin falls towards the fold
+    # the margin fell towards the fold, on stable equilibria only (every continuation step)
+    assert 0 < final.lowest_stability_margin < 0.05, final.lowest_stability_margin
+    executing = [s.stability_margin for s in sim.statuses if s.state == ExecutionStatus.STATE_EXECUTING]
+    assert all(m >= final.lowest_stability_margin for m in executing)
     assert final.stability_margin == pytest.approx(1.0)          # far from the fold again
     # the robot is on the one equilibrium there is at the end
     end = shared_model(ROBOT).solve(THROUGH_THE_FOLD)   # the only equilibrium there
@@ -170,6 +171,6 @@ def test_turning_the_other_way_round_reaches_the_same_state_without_a_snap(ros):
     assert final.state == ExecutionStatus.STATE_SUCCEEDED, final.message
     assert final.snap_count == 0 and final.snap_tip_jump == 0.0 and "snap" not in final.message
     margins = [s.stability_margin for s in sim.statuses]
-    assert min(margins) > 0.99
+    assert min(margins) > 0.99 and final.lowest_stability_margin > 0.99
     end = shared_model(ROBOT).solve(THROUGH_THE_FOLD)   # the only equilibrium there
     np.testing.assert_allclose(sim.tip(), reference_tip(THROUGH_THE_FOLD, end), atol=1e-4)

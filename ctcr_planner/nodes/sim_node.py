@@ -27,6 +27,7 @@ REACHED_TOLERANCE of the last point, else ABORTED with the deviation and its cau
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -124,8 +125,9 @@ class VelocityProfile:
 
 @dataclass
 class Execution:
-    """A trajectory being executed: its profile, stamp, sim time elapsed, clamped joints, and
-    the tip jumps [m] of the snaps during it."""
+    """A trajectory being executed: its profile, stamp, sim time elapsed, clamped joints, the tip
+    jumps [m] of the snaps during it, and the lowest stability margin of the equilibria followed
+    (every continuation step; inf before the first)."""
 
     profile: VelocityProfile
     stamp: Time
@@ -133,6 +135,7 @@ class Execution:
     elapsed: float = 0.0
     clamped: set = field(default_factory=set)
     snap_jumps: list = field(default_factory=list)
+    lowest_margin: float = math.inf
 
     @property
     def progress(self) -> float:
@@ -297,6 +300,8 @@ class SimNode(Node):
             status.clamped_joints = sorted(execution.clamped)
             status.snap_count = len(execution.snap_jumps)
             status.snap_tip_jump = max(execution.snap_jumps, default=0.0)
+            lowest = min(execution.lowest_margin, status.stability_margin)
+            status.lowest_stability_margin = lowest if math.isfinite(lowest) else float("nan")
         elif stamp is not None:
             status.trajectory_stamp = stamp
         self._status_pub.publish(status)
@@ -339,6 +344,8 @@ class SimNode(Node):
                                       throttle_duration_sec=5.0)
             return
         self._backbone = followed.backbone
+        if execution is not None:
+            execution.lowest_margin = min(execution.lowest_margin, followed.lowest_margin)
         for snap in followed.snaps:
             self._report_snap(snap, execution)
 
