@@ -7,6 +7,7 @@ from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
 from ctcr_planner.config import config_dir
+from ctcr_planner.model import Robot, Tube, load_robot
 from ctcr_planner.model.mesh import TriangleMesh, load_obj
 from ctcr_planner.model.primitives import Box, Capsule, Cylinder, Sphere
 from ctcr_planner.model.scene import Scene, scene_from_config
@@ -168,3 +169,25 @@ def test_scene_config_converts_lengths_and_reads_meshes():
     assert sphere.radius == pytest.approx(0.05)
     np.testing.assert_allclose(mesh.center, [0, 0, 1.0])
     assert mesh.closed
+
+
+def test_the_surface_radius_is_the_outermost_tube_present():
+    robot = load_robot(config_dir() / "robots" / "table1.yaml")
+    np.testing.assert_allclose(robot.outer_radii, [0.8e-3, 0.95e-3, 1.1e-3])
+    L = [0.04, 0.06, 0.05]            # S_3 = [0, 0.05], S_2 = [0.05, 0.11], S_1 = [0.11, 0.15]
+    s = [0.0, 0.03, 0.05, 0.05 + 1e-9, 0.11, 0.12, 0.15]
+    np.testing.assert_allclose(robot.surface_radii(s, L),
+                               [1.1e-3, 1.1e-3, 1.1e-3, 0.95e-3, 0.95e-3, 0.8e-3, 0.8e-3])
+    np.testing.assert_allclose(robot.surface_radii([0.0, 0.01], [0.02, 0.0, 0.0]), [1.1e-3, 0.8e-3])
+
+
+def test_tube_radii_must_grow_outward():
+    tube = Tube(K11=0.01, K33=0.0077, precurvature=(5.0, 0.0, 0.0), max_length=0.3,
+                outer_radius=1e-3)
+    inner = Tube(K11=0.01, K33=0.0077, precurvature=(5.0, 0.0, 0.0), max_length=0.2,
+                 outer_radius=0.5e-3)
+    with pytest.raises(ValueError, match="grow outward"):
+        Robot((tube, inner))
+    with pytest.raises(ValueError, match="outer_radius"):
+        Tube(K11=0.01, K33=0.0077, precurvature=(5.0, 0.0, 0.0), max_length=0.3, outer_radius=-1)
+    assert Robot((inner, tube)).outer_radii.tolist() == [0.5e-3, 1e-3]

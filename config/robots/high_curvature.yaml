@@ -8,13 +8,16 @@
 # For l_2 > L* there is a band of relative rotations theta_2 - theta_1 around pi with several
 # equilibria, one of them unstable; at l_2 = 0.12 m (max_length) it covers about 22 % of the
 # rotations, and turning through it snaps the robot from one stable branch to the other.
+# outer_radius [m]: the tubes' outer radii as in table1.yaml.
 name: high_curvature
 tubes:
   - K11: 0.01
     K33: 0.007692307692307692
     precurvature: [15.0, 0.0, 0.0]
     max_length: 0.2
+    outer_radius: 0.0008
   - K11: 0.012
     K33: 0.00923076923076923
     precurvature: [20.0, 0.0, 0.0]
     max_length: 0.12
+    outer_radius: 0.00095

@@ -4,8 +4,14 @@ YAML layout (SI: N m^2, 1/m, m; tube 1 innermost and longest first)::
 
     name: table1
     tubes:
-      - {K11: 1.0e-2, K33: 7.6923076923076923e-3, precurvature: [5.0, 0.0, 0.0], max_length: 0.33}
+      - {K11: 1.0e-2, K33: 7.6923076923076923e-3, precurvature: [5.0, 0.0, 0.0], max_length: 0.33,
+         outer_radius: 0.8e-3}
       - ...
+
+``outer_radius`` [m] (optional, default 0: the backbone is a line) is the tube's outer radius;
+the robot's surface at arclength s is the outer radius of the outermost tube present there
+(:meth:`Robot.surface_radii`), which is what obstacle clearance is measured from. Radii must
+grow outward (tube k + 1 encloses tube k) or all be 0.
 """
 
 from __future__ import annotations
@@ -19,16 +25,20 @@ import yaml
 
 @dataclass(frozen=True)
 class Tube:
-    """One tube: stiffness K = diag(K11, K11, K33) [N m^2], precurvature u_hat [1/m], max length [m]."""
+    """One tube: stiffness K = diag(K11, K11, K33) [N m^2], precurvature u_hat [1/m], max length
+    [m], outer radius [m] (0: not given)."""
 
     K11: float
     K33: float
     precurvature: tuple[float, float, float]
     max_length: float
+    outer_radius: float = 0.0
 
     def __post_init__(self):
         if not (self.K11 > 0 and self.K33 > 0 and self.max_length > 0):
             raise ValueError(f"tube needs K11, K33, max_length > 0, got {self}")
+        if not (np.isfinite(self.outer_radius) and self.outer_radius >= 0):
+            raise ValueError(f"tube outer_radius must be finite and >= 0, got {self.outer_radius}")
         if len(self.precurvature) != 3 or not np.all(np.isfinite(self.precurvature)):
             raise ValueError(f"precurvature must be 3 finite numbers, got {self.precurvature}")
 
@@ -43,6 +53,10 @@ class Robot:
     def __post_init__(self):
         if len(self.tubes) < 1:
             raise ValueError("a robot needs at least one tube")
+        radii = self.outer_radii
+        if np.any(radii > 0) and not (radii[0] > 0 and np.all(np.diff(radii) > 0)):
+            raise ValueError(f"tube outer radii must grow outward (tube k + 1 encloses tube k) "
+                             f"or all be 0, got {radii.tolist()} m")
 
     @property
     def n_tubes(self) -> int:
@@ -51,6 +65,19 @@ class Robot:
     @property
     def max_lengths(self) -> np.ndarray:
         return np.array([t.max_length for t in self.tubes])
+
+    @property
+    def outer_radii(self) -> np.ndarray:
+        return np.array([t.outer_radius for t in self.tubes])
+
+    def surface_radii(self, s, L) -> np.ndarray:
+        """The robot's surface radius at arclengths ``s`` for segment lengths L: the outer radius
+        of the outermost tube k present, s <= l_k = L_k + ... + L_N (at a segment end the tube
+        that ends there counts)."""
+        exposed = np.cumsum(np.asarray(L, float)[::-1])[::-1]          # l_1 >= ... >= l_N
+        present = np.asarray(s, float)[..., None] <= exposed + 1e-12   # tube k present at s
+        outermost = self.n_tubes - 1 - np.argmax(present[..., ::-1], axis=-1)
+        return self.outer_radii[outermost]
 
     def params(self) -> np.ndarray:
         """Numeric parameter vector p = [K11_1..K11_N, K33_1..K33_N, u_hat_1 (3), ..., u_hat_N (3)]."""
@@ -99,7 +126,8 @@ def load_robot(path: str | Path) -> Robot:
     try:
         tubes = tuple(Tube(K11=float(t["K11"]), K33=float(t["K33"]),
                            precurvature=tuple(float(c) for c in t["precurvature"]),
-                           max_length=float(t["max_length"])) for t in data["tubes"])
+                           max_length=float(t["max_length"]),
+                           outer_radius=float(t.get("outer_radius", 0.0))) for t in data["tubes"])
     except (KeyError, TypeError) as exc:
         raise ValueError(f"{path}: malformed robot description ({exc!r})") from exc
     return Robot(tubes=tubes, name=str(data.get("name", Path(path).stem)))
