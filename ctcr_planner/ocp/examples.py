@@ -23,6 +23,9 @@ Keys (all optional unless marked)::
     weights: {lambda0: .., lambda1: .., lambda2: .., lambda3: .., lambda: ..}
     cone: {axis: [..] | initial_tangent, half_angle_deg: ..}                    # (16)
     position_tolerance: 0.01            # for UNREACHABLE, in length_unit
+    terminal_mode: penalty | constraint # M1 as the paper's penalty (default) or reach mode
+    scene: [{type: sphere, center: [..], radius: ..}, ...]   # obstacles (model/scene.py)
+    clearance: 0.01                     # from the robot's surface to every obstacle, in length_unit
     paper_table: {caption: .., columns: [lambda2, J2, J], rows: [[..], ...]}    # values to compare
     variants: {lambda2: [0, 50, 100, 200]}   # the weights the paper reports (paper-tables verb)
 
@@ -40,8 +43,10 @@ import yaml
 
 from ctcr_planner.config import examples_dir
 from ctcr_planner.model import KinematicsError, KinematicsModel, Robot, load_robot, shared_model
+from ctcr_planner.model.scene import scene_from_config
 
-from .problem import InvalidProblem, OrientationMode, PlanProblem, VolumeMeasure, Weights
+from .problem import (DEFAULT_CLEARANCE, InvalidProblem, OrientationMode, PlanProblem, TerminalMode,
+                      VolumeMeasure, Weights)
 
 EXAMPLES_DIR = examples_dir()   # the shipped examples (installed share/ctcr_planner/config/examples)
 WEIGHT_KEYS = {"lambda0": "lambda0", "lambda1": "lambda1", "lambda2": "lambda2",
@@ -128,6 +133,10 @@ def load_example(path, overrides=(), model: KinematicsModel | None = None) -> Ex
     unknown = set(weights) - set(WEIGHT_KEYS)
     if unknown:
         raise InvalidProblem(f"{path.name}: unknown weights {sorted(unknown)}; use {sorted(WEIGHT_KEYS)}")
+    try:
+        scene = scene_from_config(data.get("scene"), unit, path.parent)
+    except ValueError as exc:
+        raise InvalidProblem(f"{path.name}: {exc}") from exc
     problem = PlanProblem(
         initial_controls=initial,
         target_position=target,
@@ -144,6 +153,9 @@ def load_example(path, overrides=(), model: KinematicsModel | None = None) -> Ex
         cone_half_angle=float(np.radians(cone.get("half_angle_deg", 0.0))),
         length_unit=unit,
         position_tolerance=float(data.get("position_tolerance", 1e-3 / unit)) * unit,
+        terminal_mode=TerminalMode[str(data.get("terminal_mode", "penalty")).upper()],
+        obstacles=scene,
+        clearance=float(data.get("clearance", DEFAULT_CLEARANCE / unit)) * unit,
         request_id=path.stem)
     return Example(path.stem, robot, int(data.get("intervals", 10)), problem, data)
 

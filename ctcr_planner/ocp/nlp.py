@@ -48,6 +48,7 @@ import numpy as np
 from ctcr_planner.model import FollowTheLeaderCurve, KinematicsModel
 
 from . import objectives as obj
+from .clearance import ClearanceSpec, point_count
 from .grid import trapezoid_weights
 from .problem import VolumeMeasure
 
@@ -77,9 +78,11 @@ class ParameterLayout:
     }
     NODE = {"path_position": 3, "path_tangent": 3}   # r_path(t_k), n_path(t_k) (zero: no term)
 
-    def __init__(self, intervals: int, n_tubes: int):
+    def __init__(self, intervals: int, n_tubes: int, n_obstacle_parameters: int = 0):
         self.nodes = intervals + 1
         self.global_sizes = {**self.GLOBAL, "reference_controls": 2 * n_tubes}   # y_FTL of (13)
+        if n_obstacle_parameters:   # the obstacles of the clearance rows (clearance.py)
+            self.global_sizes["obstacles"] = n_obstacle_parameters
         self.n_global = sum(self.global_sizes.values())
         self.n_node = sum(self.NODE.values())
         self.size = self.n_global + self.n_node * self.nodes
@@ -163,7 +166,9 @@ class TranscribedOcp:
     with ``terminal_constraint`` its node blocks also have the reach rows of CONSTRAINT mode
     (``node_row_sizes``; a separate NLP, so that penalty-mode solves are those without the rows);
     with ``stability_rows`` (N >= 2) they also have the margin rows det G(s_j) of issue 16 at the
-    samples of the segments with >= 2 tubes (``n_stability_rows``; again a separate NLP).
+    samples of the segments with >= 2 tubes (``n_stability_rows``; again a separate NLP); with
+    ``clearance`` (a ClearanceSpec) they also have one obstacle-clearance row per backbone point
+    (issue 21, ``clearance.py``; the obstacles are parameters, one NLP per spec).
 
     Attributes: ``nlp`` (dict x, p, f, g), ``derivatives`` (dict of nlpsol options grad_f, jac_g,
     hess_lag), ``variables``, ``parameters``, ``rows`` (slices of g per node block and for the
@@ -172,15 +177,17 @@ class TranscribedOcp:
     """
 
     def __init__(self, model: KinematicsModel, intervals: int, volume_measure: VolumeMeasure,
-                 terminal_constraint: bool = False, stability_rows: bool = False):
+                 terminal_constraint: bool = False, stability_rows: bool = False,
+                 clearance: ClearanceSpec | None = None):
         self.model = model
+        self.clearance = clearance
         self.intervals = m = intervals
         self.volume_measure = VolumeMeasure(volume_measure)
         self.terminal_constraint = bool(terminal_constraint)
         self.stability_rows = bool(stability_rows) and model.n_tubes >= 2
         n = model.n_tubes
         self.variables = V_ = VariableLayout(2 * n, model.nx, model.n_nodes, m)
-        self.parameters = ParameterLayout(m, n)
+        self.parameters = ParameterLayout(m, n, clearance.n_parameters if clearance else 0)
         self.max_tube_lengths = model.robot.length_bounds()[1][n:]
 
         node = self._node_function()
@@ -239,6 +246,8 @@ class TranscribedOcp:
             rows += [("terminal_position", 1), ("terminal_tangent", 1), ("terminal_quaternion", 1)]
         if self.stability_rows:
             rows += [("stability", self.n_stability_rows)]
+        if self.clearance is not None:
+            rows += [("clearance", point_count(model.n_samples))]
         return rows
 
     @property
@@ -288,6 +297,8 @@ class TranscribedOcp:
             # S_N..S_2, bound >= delta at t_1..t_m (Planner._bounds); exact derivatives by AD.
             dets = model.jacobi_determinant_expressions(X, y, model.params)
             g.append(ca.vec(dets[:, :self.n_stability_rows]))
+        if self.clearance is not None:   # issue 21: bound >= radius + clearance at t_1..t_m
+            g.append(self.clearance.rows(backbone, G["obstacles"]))
         g = ca.vertcat(*g)
         outputs = ca.cse([f, g, M1, J1, J2, tip_r, tip_d3])
         return ca.Function("ocp_node", [z, p_node, node_weight, p_global], outputs)
@@ -383,11 +394,11 @@ class TranscribedOcp:
 
 
 def shared_transcription(model: KinematicsModel, intervals: int, volume_measure: VolumeMeasure,
-                         terminal_constraint: bool = False,
-                         stability_rows: bool = False) -> TranscribedOcp:
+                         terminal_constraint: bool = False, stability_rows: bool = False,
+                         clearance: ClearanceSpec | None = None) -> TranscribedOcp:
     """The process's one :class:`TranscribedOcp` of ``model`` (by identity: take it from
     ``shared_model``), m = ``intervals``, the J2 measure and the terminal rows, built on first
-    use; at most 4 are kept (each holds tens of MB of CasADi Functions), least recently used
+    use (and the clearance spec); at most 4 are kept (each holds tens of MB of CasADi Functions), least recently used
     dropped.
 
     A transcription is never modified after construction: the IPOPT instances built on it (one
@@ -395,11 +406,13 @@ def shared_transcription(model: KinematicsModel, intervals: int, volume_measure:
     allows from several threads at once (see ``shared_model``).
     """
     return _cached_transcription(model, int(intervals), VolumeMeasure(volume_measure),
-                                 bool(terminal_constraint), bool(stability_rows))
+                                 bool(terminal_constraint), bool(stability_rows), clearance)
 
 
 @functools.lru_cache(maxsize=4)
 def _cached_transcription(model: KinematicsModel, intervals: int, volume_measure: VolumeMeasure,
-                          terminal_constraint: bool, stability_rows: bool = False) -> TranscribedOcp:
+                          terminal_constraint: bool, stability_rows: bool = False,
+                          clearance: ClearanceSpec | None = None) -> TranscribedOcp:
     """The cache behind :func:`shared_transcription`, keyed by normalised arguments."""
-    return TranscribedOcp(model, intervals, volume_measure, terminal_constraint, stability_rows)
+    return TranscribedOcp(model, intervals, volume_measure, terminal_constraint, stability_rows,
+                          clearance)

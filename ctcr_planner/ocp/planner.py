@@ -29,9 +29,15 @@ Time limit: IPOPT's own ``max_wall_time`` is fixed when the solver is built, so 
 limit is checked in IPOPT's intermediate callback (the same per-iteration granularity as
 ``max_wall_time``); ``PlannerOptions.max_wall_time`` remains IPOPT's hard backstop.
 
+Obstacles (issue 21, ``PlanProblem.obstacles`` and ``clearance``): a start in contact is COLLISION;
+every solve gets clearance rows for the obstacles near its guess, and the verifier checks the
+motion between the nodes against the whole scene (``avoidance``, ``clearance``, ``collision``).
+The NLP with the rows is one per slot tier and mesh shape (the obstacles are parameters).
+
 Modules of a solve: ``solver`` (IPOPT options, iteration monitor, built instances), ``reach``
-(CONSTRAINT mode: IK starts, fallback, UNREACHABLE), ``verification`` (forward kinematics at every
-node, stability continuation check, tolerances, status), ``problem`` (request validation).
+(CONSTRAINT mode: IK starts, fallback, UNREACHABLE), ``avoidance`` (obstacles: selection,
+refinement), ``verification`` (forward kinematics at every node, stability continuation check,
+clearance check, tolerances, status), ``problem`` (request validation).
 """
 
 from __future__ import annotations
@@ -44,10 +50,11 @@ import numpy as np
 
 from ctcr_planner.model import KinematicsError, KinematicsModel, Robot, shared_model
 
-from . import reach
+from . import avoidance, reach
+from .clearance import ClearanceSpec, point_radii
 from .grid import resample_directions, resample_in_time, time_nodes
 from .ik import IkSearch, IkSolution, InverseKinematics, angle_between
-from .nlp import TranscribedOcp, shared_transcription
+from .nlp import TranscribedOcp, VariableLayout, shared_transcription
 from .problem import (InvalidProblem, OrientationMode, PlanProblem, TerminalMode, VolumeMeasure,
                       check_intervals, validate_problem)
 from .result import PlanResult, PlanStatus, SolverState
@@ -77,7 +84,9 @@ class Planner:
         make_model = shared_model if share_builds else KinematicsModel
         self.model = make_model(robot, intervals_per_segment=self.options.intervals_per_segment,
                                 substeps=self.options.substeps)
-        self._built: dict[tuple[VolumeMeasure, TerminalMode, bool], BuiltNlp] = {}
+        self._built: dict[tuple, BuiltNlp] = {}
+        self.variables = VariableLayout(2 * robot.n_tubes, self.model.nx, self.model.n_nodes,
+                                        self.intervals)
         self._ik: InverseKinematics | None = None
         self.build_count = 0
         self.verifier = PlanVerifier(self.model, self.options)
@@ -95,6 +104,9 @@ class Planner:
         try:
             problem = validate_problem(problem, self.robot, self.intervals)
             initial = self._initial_backbone(problem)
+            collision = avoidance.start_collision(self, problem, initial) if problem.obstacles else None
+            if collision is not None:
+                return collision
             limit = self._time_limit(time_limit)
             built = self.built_nlp(problem)
             state = self._warm_state(warm_start, built)
@@ -135,22 +147,20 @@ class Planner:
                                problem.orientation_tolerance, problem.length_unit, deadline=deadline,
                                follow_the_leader=follow_the_leader)
 
-    def built_nlp(self, problem: PlanProblem) -> BuiltNlp:
-        """The built NLP for the problem's J2 measure and terminal mode (m is the Planner's):
-        built on first use, then cached; targets, paths, weights, initial controls and y_FTL do
-        not enter the key. Its ``key`` (m, J2 measure, terminal mode) identifies it for warm
-        starts."""
-        measure = VolumeMeasure(problem.volume_measure)
-        terminal = TerminalMode(problem.terminal_mode)
-        rows = self._margin_rows(problem)
-        if (measure, terminal, rows) not in self._built:
+    def built_nlp(self, problem: PlanProblem, clearance: ClearanceSpec | None = None) -> BuiltNlp:
+        """The built NLP for the problem's J2 measure and terminal mode (m is the Planner's) and
+        the clearance rows of ``clearance``: built on first use, then cached; targets, paths,
+        weights, initial controls, y_FTL and the obstacles do not enter the key. Its ``key`` (m,
+        J2 measure, terminal mode, margin rows, clearance spec) identifies it for warm starts."""
+        key = (self.intervals, VolumeMeasure(problem.volume_measure),
+               TerminalMode(problem.terminal_mode), self._margin_rows(problem), clearance)
+        if key not in self._built:
             transcribe = shared_transcription if self.share_builds else TranscribedOcp
-            ocp = transcribe(self.model, self.intervals, measure, terminal == TerminalMode.CONSTRAINT,
-                             rows)
-            self._built[measure, terminal, rows] = BuiltNlp(
-                ocp, self.options, (self.intervals, measure, terminal, rows))
+            ocp = transcribe(self.model, self.intervals, key[1],
+                             key[2] == TerminalMode.CONSTRAINT, key[3], clearance)
+            self._built[key] = BuiltNlp(ocp, self.options, key)
             self.build_count += 1
-        return self._built[measure, terminal, rows]
+        return self._built[key]
 
     def _margin_rows(self, problem: PlanProblem) -> bool:
         """The NLP has the margin rows: guard on and a robot that can snap (module docstring)."""
@@ -201,11 +211,13 @@ class Planner:
                                  f"this request needs {built.key} (of this planner's robot)")
         return state
 
-    def _arguments(self, built: BuiltNlp, problem: PlanProblem) -> dict:
-        lbx, ubx, lbg, ubg = self._bounds(built, problem)
-        return {"p": self._parameters(built, problem), "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
+    def _arguments(self, built: BuiltNlp, problem: PlanProblem, obstacles=None) -> dict:
+        """p and the bounds; ``obstacles`` (avoidance.ObstacleRows) for an NLP with clearance rows."""
+        lbx, ubx, lbg, ubg = self._bounds(built, problem, obstacles)
+        return {"p": self._parameters(built, problem, obstacles), "lbx": lbx, "ubx": ubx,
+                "lbg": lbg, "ubg": ubg}
 
-    def _parameters(self, built: BuiltNlp, problem: PlanProblem) -> np.ndarray:
+    def _parameters(self, built: BuiltNlp, problem: PlanProblem, obstacles=None) -> np.ndarray:
         """p of the request; without y_FTL (then lambda2 = 0 for the FTL deviation) the reference
         entries stay 0, the FTL configuration with all L = 0 and theta = 0."""
         m, w = self.intervals, problem.weights
@@ -232,11 +244,14 @@ class Planner:
             values["cone_axis"] = problem.cone_axis
         if problem.reference_controls is not None:
             values["reference_controls"] = problem.reference_controls
+        if built.ocp.clearance is not None:
+            values["obstacles"] = obstacles.parameters()
         return built.ocp.parameters.pack(values, path, tangents)
 
-    def _bounds(self, built: BuiltNlp, problem: PlanProblem):
+    def _bounds(self, built: BuiltNlp, problem: PlanProblem, obstacles=None):
         """lbx, ubx (y(t_0) fixed, L >= 0) and lbg, ubg (BVP = 0, (9), (16) off at node 0, the
-        reach rows bound at node m in CONSTRAINT mode and free elsewhere, (18) = 0)."""
+        reach rows bound at node m in CONSTRAINT mode and free elsewhere, the clearance rows at
+        t_1..t_m >= radius + clearance + the rows' extra, (18) = 0)."""
         ocp, m, n = built.ocp, self.intervals, self.robot.n_tubes
         V = ocp.variables
         lbx, ubx = np.full(V.size, -np.inf), np.full(V.size, np.inf)
@@ -267,6 +282,13 @@ class Planner:
         rates = np.zeros(ocp.rate_rows.stop - ocp.rate_rows.start)
         lbg = np.concatenate([first_lb, np.tile(node_lb, m - 1), last_lb, rates])
         ubg = np.concatenate([first_ub, np.tile(node_ub, m - 1), last_ub, rates])
+        if ocp.clearance is not None:
+            radii = point_radii(self.robot, self.model.n_samples) + problem.clearance
+            for k in range(1, m + 1):
+                rows = ocp.rows["clearance"]
+                lbg[k * ocp.n_node_rows + rows.start:k * ocp.n_node_rows + rows.stop] = (
+                    radii + obstacles.extra[k])
+                ubg[k * ocp.n_node_rows + rows.start:k * ocp.n_node_rows + rows.stop] = np.inf
         return lbx, ubx, lbg, ubg
 
     def interpolated_start(self, built: BuiltNlp, problem: PlanProblem, initial, y_end) -> np.ndarray:
@@ -297,11 +319,21 @@ class Planner:
 
     def run(self, built: BuiltNlp, problem: PlanProblem, start_point, callback, budget: Budget,
             iteration_limit: int | None = None, reserve: float = 0.0) -> PlanResult:
+        """The solve of one start: :meth:`solve_once`, or among obstacles ``avoidance.run``."""
+        if problem.obstacles:
+            return avoidance.run(self, problem, start_point, callback, budget, iteration_limit,
+                                 reserve)
+        return self.solve_once(built, problem, start_point, callback, budget, iteration_limit, reserve)
+
+    def solve_once(self, built: BuiltNlp, problem: PlanProblem, start_point, callback,
+                   budget: Budget, iteration_limit: int | None = None, reserve: float = 0.0,
+                   obstacles=None) -> PlanResult:
         """One IPOPT solve from ``start_point``: a SolverState (warm start) or a primal w;
         ``iteration_limit`` stops it earlier than IPOPT's max_iter (SOLVER_ERROR); it stops
-        ``reserve`` seconds before the budget's deadline."""
+        ``reserve`` seconds before the budget's deadline; ``obstacles`` the clearance rows'
+        obstacles (avoidance.ObstacleRows) if ``built`` has them."""
         ocp = built.ocp
-        arguments = self._arguments(built, problem)
+        arguments = self._arguments(built, problem, obstacles)
         if isinstance(start_point, SolverState):
             solver = built.warm
             start = {"x0": start_point.w, "lam_x0": start_point.lam_x, "lam_g0": start_point.lam_g}

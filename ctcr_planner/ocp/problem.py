@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ctcr_planner.model.ftl import check_follow_the_leader
+from ctcr_planner.model.scene import Scene
 
 from .grid import resample_directions
 
@@ -24,6 +25,9 @@ UNIT_VECTOR_TOLERANCE = 1e-6
 PAPER_DISTANCE_SMOOTHING = 1e-4       # PlanProblem.distance_smoothing: section 6.1 as published
 NAVIGATION_DISTANCE_SMOOTHING = 1e-2  # planner_node's default: robust from any start
 DEFAULT_STABILITY_MARGIN = 0.05       # PlanProblem.stability_margin delta (bench/stability.py)
+DEFAULT_CLEARANCE = 1e-3              # PlanProblem.clearance [m] from the robot's surface
+MAX_MESH_CLEARANCE = 6e-3             # [m] clearance + outer tube radius with mesh obstacles
+                                      # (the grids of ocp/clearance.py reach 10 mm beyond a mesh)
 
 
 class InvalidProblem(ValueError):
@@ -101,6 +105,9 @@ class PlanProblem:
     initial_beta0: beta(0) (N-1 twist moments [N m]) of the robot's actual equilibrium at y(0),
         to pick its branch where several exist (e.g. the sim's state); None: the stable
         equilibrium the forward kinematics finds from beta(0) = 0.
+    obstacles / clearance: the scene (``model.scene.Scene``, or a list of obstacles) and the
+        clearance [m] the robot's surface keeps from every obstacle at every time node and
+        backbone point (issue 21, ``Planner`` docstring, Obstacles); None or empty: no obstacles.
     """
 
     initial_controls: np.ndarray
@@ -123,6 +130,8 @@ class PlanProblem:
     stability_guard: bool = True
     stability_margin: float = DEFAULT_STABILITY_MARGIN
     initial_beta0: np.ndarray | None = None
+    obstacles: Scene | None = None
+    clearance: float = DEFAULT_CLEARANCE
     request_id: str = ""
 
 
@@ -224,6 +233,7 @@ def validate_problem(problem: PlanProblem, robot, intervals: int) -> PlanProblem
         stability_guard=bool(problem.stability_guard),
         stability_margin=_scalar("stability_margin", problem.stability_margin, positive=True),
         request_id=str(problem.request_id))
+    checked["obstacles"], checked["clearance"] = _scene(problem.obstacles, problem.clearance, robot)
     if checked["stability_margin"] >= 1:
         raise InvalidProblem(f"stability_margin must be < 1 (det G = 1 for uncoupled tubes), "
                              f"got {checked['stability_margin']}")
@@ -256,6 +266,20 @@ def validate_problem(problem: PlanProblem, robot, intervals: int) -> PlanProblem
             raise InvalidProblem(f"cone_half_angle must be < pi, got {checked['cone_half_angle']}")
         checked["cone_axis"] = _required_unit("cone_axis", problem.cone_axis, 3)
     return PlanProblem(**checked)
+
+
+def _scene(obstacles, clearance, robot) -> tuple[Scene, float]:
+    """The request's Scene (a Scene or a list of obstacles, validated) and its clearance."""
+    try:
+        scene = obstacles if isinstance(obstacles, Scene) else Scene(obstacles or ())
+    except (TypeError, ValueError) as exc:
+        raise InvalidProblem(f"obstacles: {exc}") from exc
+    clearance = _scalar("clearance", clearance)
+    reach = clearance + float(robot.outer_radii.max())
+    if scene.meshes and reach > MAX_MESH_CLEARANCE:
+        raise InvalidProblem(f"clearance: with mesh obstacles clearance + outer tube radius must be "
+                             f"<= {1e3 * MAX_MESH_CLEARANCE:g} mm, got {1e3 * reach:g} mm")
+    return scene, clearance
 
 
 def _check_reference(robot, reference: np.ndarray) -> None:

@@ -31,6 +31,7 @@ import numpy as np
 
 from ctcr_planner.model.ftl import nearest_follow_the_leader
 
+from . import avoidance
 from .ik import IkSearch, IkSolution, beyond_reach
 from .nlp import TranscribedOcp
 from .problem import OrientationMode, PlanProblem, TerminalMode, VolumeMeasure
@@ -98,7 +99,9 @@ def terminals_and_reference(planner, problem: PlanProblem, budget: Budget):
         source = aligned[0] if aligned else search.nearest
         reference = nearest_follow_the_leader(
             planner.robot, problem.initial_controls if source is None else source.controls)
-    return Terminals(aligned, search), reference
+    order = ((lambda solutions: avoidance.clear_first(planner, problem, solutions))
+             if problem.obstacles else None)
+    return Terminals(aligned, search, order), reference
 
 
 def reach(planner, built: BuiltNlp, problem: PlanProblem, initial, state, terminals: "Terminals",
@@ -164,16 +167,16 @@ def unreachable(planner, built: BuiltNlp, problem: PlanProblem, initial, nearest
 
 class Terminals:
     """The terminal configurations of one request: the given ones (the aligned FTL solution),
-    then those of a lazy IK search (which runs only as far as they are taken); ``nearest`` is the
-    search's nearest miss."""
+    then those of a lazy IK search (which runs only as far as they are taken), reordered by
+    ``order`` (among obstacles: the collision-free ones first); ``nearest`` is the search's
+    nearest miss."""
 
-    def __init__(self, given: list, search: IkSearch | None):
-        self._given, self._search = given, search
+    def __init__(self, given: list, search: IkSearch | None, order=None):
+        self._given, self._search, self._order = given, search, order
 
     def __iter__(self):
-        yield from self._given
-        if self._search is not None:
-            yield from self._search
+        solutions = itertools.chain(self._given, self._search if self._search is not None else ())
+        yield from (self._order(solutions) if self._order is not None else solutions)
 
     @property
     def nearest(self) -> IkSolution | None:

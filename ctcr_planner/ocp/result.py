@@ -24,6 +24,8 @@ class PlanStatus(enum.IntEnum):
     PREEMPTED = 5         # stopped by the callback because a newer request replaces this one
     CANCELLED = 6         # stopped by the callback on a cancel request
     UNSTABLE = 7          # converged, but the motion leaves the stable branch or its margin (issue 16)
+    COLLISION = 8         # no collision-free plan found: the start, or every plan, is too close to an
+                          # obstacle (issue 21); min_clearance is the closest clearance reached
 
     @property
     def has_plan(self) -> bool:
@@ -63,7 +65,11 @@ class PlanResult:
     [m] the tip at t = 1 (for UNREACHABLE in reach mode the nearest reachable tip);
     reference_controls the y_FTL of (13) the objective used (given, or derived by the planner);
     stability_margin the minimum of det G (issue 16) over the NLP's nodes and the continuation
-    steps between them (NaN when not checked: no converged plan).
+    steps between them (NaN when not checked: no converged plan); min_clearance [m] the smallest
+    clearance between the robot's surface and an obstacle over the checked motion (issue 21: the
+    nodes and CHECK_POINTS_PER_INTERVAL points per interval; for COLLISION the closest reached; inf
+    without obstacles, NaN when not checked); collisions the checked configurations whose
+    clearance was below the threshold (``collision.MotionClearance``, for the planner's refinement).
     """
 
     status: PlanStatus
@@ -86,6 +92,8 @@ class PlanResult:
     final_tip_position: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     reference_controls: np.ndarray | None = None
     stability_margin: float = float("nan")
+    min_clearance: float = float("nan")
+    collisions: list = field(default_factory=list, repr=False)   # collision.MotionClearance below
     solver_state: SolverState | None = field(default=None, repr=False)
 
     def rates_at_nodes(self) -> np.ndarray:
@@ -103,7 +111,8 @@ class PlanResult:
             "objective": self.objective, "M1": self.M1, "J1": self.J1, "J2": self.J2, "J3": self.J3,
             "tip_position_error": self.tip_position_error,
             "tip_tangent_error_deg": float(np.degrees(self.tip_tangent_error)),
-            "stability_margin": self.stability_margin, "iterations": self.iterations, "solve_time_s": self.solve_time,
+            "stability_margin": self.stability_margin, "min_clearance": self.min_clearance,
+            "iterations": self.iterations, "solve_time_s": self.solve_time,
             "length_unit": self.length_unit, "t": self.times.tolist(),
             "y": self.controls.tolist(), "v": self.rates.tolist(),
         }

@@ -21,6 +21,12 @@ delta of the NLP (``TranscribedOcp(stability_rows=True)``, left out for robots t
 Failing that, the result is UNSTABLE. Without the guard the check still runs with threshold 0 (a
 plan that leaves the stable branch is never SUCCEEDED). ``PlanResult.stability_margin`` is the
 minimum over the nodes and steps.
+
+Obstacles (issue 21): a plan is checked against the whole scene at the nodes and between them
+(``collision.motion_clearance``, independent of the NLP's rows); a clearance below min(clearance,
+the start's clearance) / 2 anywhere makes it COLLISION (``PlanResult.collisions`` lists where, for
+the planner's refinement). A solve that fails in a scene whose last iterate comes that close to
+an obstacle at a node is COLLISION too. ``PlanResult.min_clearance`` is the smallest clearance.
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ import numpy as np
 from ctcr_planner.model import KinematicsError, KinematicsModel, Robot
 from ctcr_planner.model.equations import directors
 
+from .collision import backbone_clearance, motion_clearance
 from .ik import angle_between, orientation_error
 from .problem import OrientationMode, PlanProblem, TerminalMode
 from .result import PlanResult, PlanStatus
@@ -45,7 +52,7 @@ class PlanVerifier:
     def __init__(self, model: KinematicsModel, options: PlannerOptions):
         self.model, self.options = model, options
         Xs, ys = ca.SX.sym("X", model.nx, model.n_nodes), ca.SX.sym("y", 2 * model.robot.n_tubes)
-        self._backbone_positions = ca.Function(
+        self.backbone_positions = ca.Function(
             "backbone_positions", [Xs, ys], [model.backbone_expressions(Xs, ys)["r"]])
         self._jacobi_dets = ca.Function(
             "jacobi_dets", [Xs, ys], [model.jacobi_determinant_expressions(Xs, ys)])
@@ -69,6 +76,8 @@ class PlanVerifier:
             return result
         if return_status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
             result.status, result.message = PlanStatus.SOLVER_ERROR, f"IPOPT: {return_status}"
+            if problem.obstacles:
+                self._iterate_clearance(result, states, problem)
             return result
         threshold = problem.stability_margin / 2 if problem.stability_guard else 0.0
         margins = [float(np.min(np.asarray(self._jacobi_dets(Xk, y)))) for y, Xk in zip(result.controls, states)]
@@ -92,6 +101,13 @@ class PlanVerifier:
             result.status = PlanStatus.UNSTABLE
             result.message = f"unstable plan: {failure} (IPOPT: {return_status})"
             return result
+        result.min_clearance = np.inf
+        if problem.obstacles:
+            failure = self.clearance_check(result, problem)
+            if failure:
+                result.status, result.message = failure
+                result.message += f" (IPOPT: {return_status})"
+                return result
         miss = terminal_miss(problem, result)
         if miss:
             result.status = PlanStatus.UNREACHABLE
@@ -127,12 +143,48 @@ class PlanVerifier:
                         f"t_{k + 1} (another branch: the robot would snap)"), lowest
         return "", lowest
 
+    def clearance_check(self, result: PlanResult, problem: PlanProblem):
+        """The motion's clearance (module docstring, Obstacles): sets ``min_clearance`` and
+        ``collisions``; returns (status, message) of a failure, else None."""
+        start = backbone_clearance(self.model.robot, problem.obstacles, result.backbones[0]).value
+        threshold = min(problem.clearance, start) / 2
+        try:
+            lowest, result.collisions = motion_clearance(
+                self.model, problem.obstacles, result.times, result.controls, result.backbones,
+                threshold)
+        except KinematicsError as exc:
+            return PlanStatus.SOLVER_ERROR, f"clearance check: forward kinematics failed ({exc})"
+        result.min_clearance = lowest.value
+        if not result.collisions:
+            return None
+        return PlanStatus.COLLISION, (
+            f"no collision-free plan: the closest clearance is {1e3 * lowest.value:.3f} mm (obstacle "
+            f"{lowest.obstacle}, t = {lowest.t:.3f}, s = {lowest.s:.4f} m), below "
+            f"{1e3 * threshold:.3f} mm at {len(result.collisions)} checked configuration(s)")
+
+    def _iterate_clearance(self, result: PlanResult, states: list, problem: PlanProblem) -> None:
+        """A failed solve in a scene: COLLISION if the last iterate's nodes come within half the
+        clearance of an obstacle (their forward kinematics from the NLP states)."""
+        lowest = np.inf
+        for y, Xk in zip(result.controls[1:], states[1:]):
+            try:
+                backbone = self.model.solve(y, X0=Xk)
+            except KinematicsError:
+                continue
+            lowest = min(lowest, backbone_clearance(self.model.robot, problem.obstacles,
+                                                    backbone).value)
+        result.min_clearance = lowest
+        if lowest < problem.clearance / 2:
+            result.status = PlanStatus.COLLISION
+            result.message = (f"no collision-free plan: {result.message}; the last iterate comes "
+                              f"within {1e3 * lowest:.3f} mm of an obstacle")
+
     def verified_backbones(self, result: PlanResult, states: list) -> list:
         """Forward kinematics at every node from the NLP state; raises KinematicsError on mismatch."""
         backbones = []
         for k, (y, Xk) in enumerate(zip(result.controls, states)):
             backbone = self.model.solve(y, X0=Xk)
-            nlp_positions = np.asarray(self._backbone_positions(Xk, y)).T
+            nlp_positions = np.asarray(self.backbone_positions(Xk, y)).T
             mismatch = float(np.abs(backbone.r - nlp_positions).max())
             if not mismatch <= self.options.verification_tolerance:
                 raise KinematicsError(

@@ -1,0 +1,158 @@
+"""Planning among obstacles (issue 21): the planner's steps for a request with a scene. No ROS.
+
+Each IPOPT solve of such a request (:func:`run`):
+
+1. Selection: the obstacles whose bounding sphere comes within SELECTION_MARGIN (plus the
+   clearance and the outer tube radius) of the guessed motion (the start point's backbones at
+   every node, the target, the path) become the NLP's obstacles (``clearance.py``): primitives in
+   the smallest slot tier that holds them (the nearest ones if there are more), meshes as fields.
+2. The solve, the clearance rows of t_1..t_m bound at surface radius + clearance (+ the extra of
+   step 3).
+3. The verifier's post-solve check (``collision.py``) samples the motion; where the clearance is
+   below its threshold (min(clearance, the start's clearance) / 2) the plan is COLLISION. Then, at
+   most CLEARANCE_RETRIES times within the time limit, the NLP is refined and solved again
+   the obstacles near the plan join the selection, and the
+   rows of the points within REFINE_WINDOW samples of each violation, at the nodes around it, are
+   raised by INFLATION times (clearance - the clearance found), and the solve restarts from the
+   plan (a primal start: a warm start's small barrier parameter suits the raised bounds badly).
+   Between points and between nodes the rows cannot see the obstacles; this closes those gaps.
+4. Otherwise the result stays COLLISION, with the smallest clearance reached.
+
+A start whose clearance is <= 0 (in contact) is COLLISION before any solve (:func:`start_collision`);
+a start within ``clearance`` is planned from (node 0 has no rows). In reach mode the inverse-
+kinematics solutions that keep the clearance are tried first (:func:`clear_first`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ctcr_planner.model import KinematicsError
+from ctcr_planner.model.mesh import TriangleMesh
+
+from .clearance import SLOT_TIERS, ClearanceSpec, mesh_field, point_arclengths, point_count
+from .collision import backbone_clearance
+from .result import PlanResult, PlanStatus, SolverState
+
+SELECTION_MARGIN = 0.02    # [m] beyond clearance + radius: obstacles this near the guess are rows
+CLEARANCE_RETRIES = 3
+INFLATION = 1.5
+REFINE_WINDOW = 2          # samples either side of a violation's arclength
+
+
+@dataclass
+class ObstacleRows:
+    """The obstacles of one solve's clearance rows and the extra clearance [m] of each point at
+    each node ((m+1) x points); ``selected`` are their indices in the scene, nearest first."""
+
+    spec: ClearanceSpec
+    selected: tuple
+    primitives: list
+    meshes: list
+    extra: np.ndarray
+
+    def parameters(self) -> np.ndarray:
+        return self.spec.pack(self.primitives, self.meshes)
+
+
+def _rows(scene, ranked, extra) -> ObstacleRows:
+    """ObstacleRows of the scene obstacles ``ranked`` (indices, nearest first)."""
+    meshes = [i for i in ranked if isinstance(scene.obstacles[i], TriangleMesh)]
+    primitives = [i for i in ranked if i not in meshes][:SLOT_TIERS[-1]]
+    tier = next(t for t in SLOT_TIERS if t >= len(primitives))
+    spec = ClearanceSpec(tier, tuple(mesh_field(scene.obstacles[i]) for i in meshes))
+    return ObstacleRows(spec, tuple(primitives + meshes), [scene.obstacles[i] for i in primitives],
+                        [scene.obstacles[i] for i in meshes], extra)
+
+
+def _margin(planner, problem) -> float:
+    return SELECTION_MARGIN + problem.clearance + float(planner.robot.outer_radii.max())
+
+
+def _ranked_near(scene, points, margin, keep=()) -> list:
+    """Indices of the obstacles within ``margin`` of the points (and ``keep``), nearest first."""
+    bounds = scene.lower_bounds(points)
+    chosen = set(np.flatnonzero(bounds < margin).tolist()) | set(keep)
+    return sorted(chosen, key=lambda i: bounds[i])
+
+
+def select(planner, problem, start_point) -> ObstacleRows:
+    """Step 1 of the module docstring for a start point (a primal w or a SolverState)."""
+    w = start_point.w if isinstance(start_point, SolverState) else start_point
+    Y, _, X = planner.variables.unpack(w)
+    points = [np.asarray(planner.verifier.backbone_positions(Xk, y)).T for y, Xk in zip(Y.T, X)]
+    points += [problem.target_position[None, :]]
+    if problem.path_positions is not None:
+        points.append(problem.path_positions)
+    ranked = _ranked_near(problem.obstacles, np.vstack(points), _margin(planner, problem))
+    extra = np.zeros((planner.intervals + 1, point_count(planner.model.n_samples)))
+    return _rows(problem.obstacles, ranked, extra)
+
+
+def refined(planner, problem, rows: ObstacleRows, result: PlanResult) -> ObstacleRows:
+    """Step 3 of the module docstring: the selection widened by the obstacles near the plan and
+    the points near each violation raised."""
+    scene, m = problem.obstacles, planner.intervals
+    points = np.vstack([b.r for b in result.backbones])
+    keep = set(rows.selected) | {v.obstacle for v in result.collisions}
+    ranked = _ranked_near(scene, points, _margin(planner, problem), keep)
+    extra = rows.extra.copy()
+    for violation in result.collisions:
+        first = int(np.floor(violation.t * m + 1e-9))
+        for k in {first, first + 1} & set(range(1, m + 1)):
+            s = point_arclengths(result.backbones[k].s)
+            window = REFINE_WINDOW * float(np.max(np.diff(result.backbones[k].s)))
+            near = np.abs(s - violation.s) <= window
+            extra[k, near] += INFLATION * (problem.clearance - violation.value)
+    return _rows(scene, ranked, extra)
+
+
+def run(planner, problem, start_point, callback, budget, iteration_limit, reserve) -> PlanResult:
+    """The solves of one start among obstacles (module docstring, steps 1-4)."""
+    rows = select(planner, problem, start_point)
+    for attempt in range(CLEARANCE_RETRIES + 1):
+        built = planner.built_nlp(problem, rows.spec)
+        if isinstance(start_point, SolverState) and start_point.key != built.key:
+            start_point = start_point.w   # another NLP's point: a primal start
+        result = planner.solve_once(built, problem, start_point, callback, budget, iteration_limit,
+                                    reserve, rows)
+        if (result.status != PlanStatus.COLLISION or not result.collisions
+                or attempt == CLEARANCE_RETRIES or budget.remaining() <= reserve):
+            break
+        rows = refined(planner, problem, rows, result)
+        start_point = result.solver_state.w   # primal: a warm start's small mu fits raised bounds badly
+    if attempt:
+        result.message += f" (after {attempt} clearance refinement(s))"
+    return result
+
+
+def start_collision(planner, problem, initial) -> PlanResult | None:
+    """COLLISION if the start configuration's backbone touches or penetrates an obstacle."""
+    found = backbone_clearance(planner.robot, problem.obstacles, initial)
+    if found.value > 0:
+        return None
+    return PlanResult(PlanStatus.COLLISION,
+                      f"the start configuration is in collision: obstacle {found.obstacle} is "
+                      f"{-1e3 * found.value:.3f} mm inside the robot's surface at s = "
+                      f"{found.s:.4f} m; not planned from", request_id=problem.request_id,
+                      length_unit=problem.length_unit, min_clearance=found.value)
+
+
+def clear_first(planner, problem, solutions):
+    """The IK solutions whose backbone keeps ``problem.clearance`` first, then the others (each
+    in its order), lazily."""
+    deferred = []
+    for solution in solutions:
+        try:
+            backbone = planner.model.solve(solution.controls, beta0=solution.beta0)
+            clear = backbone_clearance(planner.robot, problem.obstacles, backbone).value
+        except KinematicsError:
+            clear = -np.inf
+        if clear >= problem.clearance:
+            yield solution
+        else:
+            deferred.append(solution)
+    yield from deferred
+
