@@ -5,12 +5,18 @@ import numpy as np
 import pytest
 
 from ctcr_planner.model import load_robot, shared_model
+from ctcr_planner.model.primitives import Box, Capsule
 from ctcr_planner.ocp import VolumeMeasure
+from ctcr_planner.ocp.clearance import ClearanceSpec
 from ctcr_planner.ocp.nlp import TranscribedOcp, shared_transcription
 
 ROBOT = load_robot("config/robots/table1.yaml")
 MODEL = shared_model(ROBOT, intervals_per_segment=1, substeps=4)
 Y_FTL = np.array([0.04, 0.06, 0.05, 0.5, 0.5 + np.pi, 0.5 + np.pi])
+# Obstacles among the random backbones (lengths 0.06-0.15 m), so that the clearance rows' smooth
+# minimum mixes both and the box's faces, edges and corners are all near some point.
+OBSTACLES = [Box([0.01, 0.01, 0.07], [0.03, 0.02, 0.04], [0.2, 0.1, 0.3, 0.927]),
+             Capsule([-0.03, 0.0, 0.05], [0.0, -0.03, 0.11], 0.01)]
 
 
 def random_point(ocp: TranscribedOcp, rng):
@@ -24,7 +30,8 @@ def random_point(ocp: TranscribedOcp, rng):
         {"weights": [400, 7, 50, 5], "path_orientation_weight": 0.3, "quaternion_weight": 0.2,
          "tangent_weight": 0.4, "unit": 0.1, "target_position": [-0.04, 0.0, 0.1],
          "target_quaternion": [0.1, 0.2, 0.3, 0.927], "target_tangent": [0.0, 0.6, 0.8],
-         "cone_axis": [0.0, 0.0, 1.0], "reference_controls": Y_FTL, "distance_smoothing": 1e-4},
+         "cone_axis": [0.0, 0.0, 1.0], "reference_controls": Y_FTL, "distance_smoothing": 1e-4,
+         **({"obstacles": ocp.clearance.pack(OBSTACLES, [])} if ocp.clearance else {})},
         rng.uniform(-0.05, 0.1, (m + 1, 3)), tangents / np.linalg.norm(tangents, axis=1, keepdims=True))
     return w, p
 
@@ -41,9 +48,10 @@ def central_differences(fun, w, h):
 @pytest.fixture(scope="module", params=[(VolumeMeasure.FTL_DEVIATION, False),
                                         (VolumeMeasure.SWEPT_AREA, False),
                                         (VolumeMeasure.FTL_DEVIATION, True),
-                                        (VolumeMeasure.FTL_DEVIATION, False, True)],
+                                        (VolumeMeasure.FTL_DEVIATION, False, True),
+                                        (VolumeMeasure.FTL_DEVIATION, False, False, ClearanceSpec(2))],
                 ids=["ftl_deviation", "swept_area", "ftl_deviation-reach_rows",
-                     "ftl_deviation-stability_rows"])
+                     "ftl_deviation-stability_rows", "ftl_deviation-clearance_rows"])
 def ocp(request):
     return shared_transcription(MODEL, 2, *request.param)
 
