@@ -1,6 +1,7 @@
 """Planning among obstacles (issue 21): the NLP's distance against the exact one, the shipped
 sphere example checked independently (a finer forward-kinematics model, closed-form distance),
-start in contact, invalid scenes, the check between nodes, collision-free IK terminals first."""
+start in contact, invalid scenes, the check between nodes, collision-free IK terminals first; the
+mesh B-spline's accuracy and the vessel example against the exact triangle distance."""
 
 import dataclasses
 
@@ -13,12 +14,17 @@ from ctcr_planner.model.primitives import Box, Capsule, Cylinder, Sphere
 from ctcr_planner.model.scene import Scene
 from ctcr_planner.ocp import PlanStatus, Planner
 from ctcr_planner.ocp.avoidance import clear_first
-from ctcr_planner.ocp.clearance import (SLOT_SIZE, SMOOTHING, SOFTMIN_TEMPERATURE, slot_distance,
-                                        slot_parameters, softmin)
+from ctcr_planner.ocp.clearance import (SLOT_SIZE, SMOOTHING, SOFTMIN_TEMPERATURE, mesh_field,
+                                        mesh_pose, slot_distance, slot_parameters, softmin)
+from ctcr_planner.ocp.collision import backbone_clearance, motion_clearance, surface_points
 from ctcr_planner.ocp.examples import find_example, load_example
 from ctcr_planner.ocp.ik import IkSolution
+from test_scene import triangle_distances
 
 QUATERNION = [0.3, -0.2, 0.5, 0.787401]   # normalised by the primitives
+# The tests of one example share its solves (a module fixture): one worker each.
+sphere_group = pytest.mark.xdist_group("obstacle_sphere")
+vessel_group = pytest.mark.xdist_group("obstacle_vessel")
 
 
 def test_the_nlp_slot_distance_is_the_exact_distance_from_below():
@@ -71,6 +77,7 @@ def sphere_example():
     return example, planner, free, planned
 
 
+@sphere_group
 def test_the_sphere_example_goes_around_the_sphere_the_free_plan_passes_through(sphere_example):
     example, planner, free, planned = sphere_example
     fine = KinematicsModel(example.robot, substeps=32)
@@ -84,6 +91,7 @@ def test_the_sphere_example_goes_around_the_sphere_the_free_plan_passes_through(
     assert np.linalg.norm(tip - example.problem.target_position) <= 1e-3
 
 
+@sphere_group
 def test_the_check_sees_a_collision_between_the_nodes(sphere_example):
     example, planner, free, _ = sphere_example
     between = planner.model.solve((free.controls[5] + free.controls[6]) / 2)   # t = 0.55
@@ -97,6 +105,7 @@ def test_the_check_sees_a_collision_between_the_nodes(sphere_example):
     assert all(0.5 < v.t < 0.6 for v in result.collisions), message
 
 
+@sphere_group
 def test_a_start_in_contact_is_reported_not_planned_from(sphere_example):
     example, planner, _, _ = sphere_example
     start = planner.model.solve(example.problem.initial_controls)
@@ -111,12 +120,14 @@ def test_a_start_in_contact_is_reported_not_planned_from(sphere_example):
     ([{"type": "sphere"}], "unknown obstacle type"),
     ("spheres", "unknown obstacle type"),
 ])
+@sphere_group
 def test_a_bad_scene_is_an_invalid_request(sphere_example, obstacles, reason):
     example, planner, _, _ = sphere_example
     result = planner.solve(dataclasses.replace(example.problem, obstacles=obstacles))
     assert result.status == PlanStatus.INVALID_REQUEST and reason in result.message
 
 
+@sphere_group
 def test_collision_free_ik_terminals_come_first(sphere_example):
     example, planner, free, _ = sphere_example
     problem = example.problem
@@ -132,3 +143,50 @@ def test_collision_free_ik_terminals_come_first(sphere_example):
     ordered = list(clear_first(planner, problem, [solution(y_hit), solution(y_clear)]))
     np.testing.assert_array_equal(ordered[0].controls, y_clear)
     np.testing.assert_array_equal(ordered[1].controls, y_hit)
+
+
+@pytest.fixture(scope="module")
+def vessel_example():
+    example = load_example(find_example("obstacle_vessel"))
+    planner = Planner(example.robot, intervals=example.intervals)
+    free = planner.solve(dataclasses.replace(example.problem, obstacles=Scene()))
+    planned = planner.solve(example.problem, time_limit=60)
+    return example, planner, free, planned
+
+
+@vessel_group
+def test_the_mesh_b_spline_is_within_a_tenth_of_a_millimetre_near_the_vessel(vessel_example):
+    example = vessel_example[0]
+    (mesh,) = example.problem.obstacles.obstacles
+    field = mesh_field(mesh)
+    p, pose = ca.SX.sym("p", 3), ca.SX.sym("pose", 12)
+    distance = ca.Function("d", [p, pose], [field.distance(p, pose)])
+    rng = np.random.default_rng(5)
+    vertices = mesh.vertices @ mesh.rotation.T + mesh.center
+    points = vertices[rng.integers(0, len(vertices), 2000)] + rng.uniform(-0.006, 0.006, (2000, 3))
+    exact = mesh.signed_distance(points)
+    spline = np.asarray(distance(points.T, np.repeat(mesh_pose(mesh)[:, None], 2000, 1))).ravel()
+    band = (exact > 0.5e-3) & (exact < 6e-3)   # where the clearance rows act
+    assert band.sum() > 500
+    assert np.abs(spline - exact)[band].max() < 1e-4
+
+
+@vessel_group
+def test_the_vessel_example_keeps_clear_of_the_mesh_by_the_exact_triangle_distance(vessel_example):
+    example, planner, free, planned = vessel_example
+    (mesh,) = example.problem.obstacles.obstacles
+    assert free.status == PlanStatus.SUCCEEDED and free.backbones is not None
+    lowest, _ = motion_clearance(planner.model, example.problem.obstacles, free.times, free.controls,
+                                 free.backbones)
+    assert lowest.value < -2e-3   # the obstacle-free plan passes through the vessel
+    assert planned.status == PlanStatus.SUCCEEDED, planned.message
+    assert planned.min_clearance >= example.problem.clearance / 2
+    assert planned.tip_position_error <= 1e-3
+    # the closest configuration, against every triangle by the test's own point-triangle distance
+    k = int(np.argmin([backbone_clearance(example.robot, example.problem.obstacles, b).value
+                       for b in planned.backbones]))
+    points, arclengths, radii = surface_points(example.robot, planned.backbones[k])
+    corners = mesh.vertices[mesh.triangles] @ mesh.rotation.T + mesh.center
+    distances = np.array([triangle_distances(point, corners).min() for point in points])
+    assert np.min(distances - radii) >= example.problem.clearance / 2
+    assert np.min(distances - radii) >= planned.min_clearance - 1e-12

@@ -10,8 +10,10 @@ the unsigned distance to its triangles.
   Detection, 5.1.5), candidates from a k-d tree of the triangle centroids: the closest triangle's
   centroid lies within d_ub + r_max of the point, d_ub the distance to the triangles of the
   nearest centroids and r_max the largest centroid-to-vertex distance.
-* inside (closed meshes): parity of the crossings of the ray from the point along +z, with the
-  triangles binned in x-y. A ray through an edge or vertex exactly may miscount (measure zero).
+* inside (closed meshes): parity of the crossings of a ray from the point, with the triangles
+  binned across it. The ray's direction is RAY_DIRECTION, a generic one: along a coordinate axis,
+  rays from grid nodes would run through the edges and vertices of meshes built on the same grid
+  (a ray through an edge or vertex exactly may miscount; that has measure zero).
 * :meth:`TriangleMesh.sdf_grid`: exact signed distances at the nodes of a regular grid in the
   mesh frame, clipped to +-band: the data of the planner's B-spline (``ocp/clearance.py``).
 """
@@ -28,6 +30,9 @@ from scipy.spatial import cKDTree
 from .primitives import finite_vector, rotation_matrix
 
 NEAREST_CENTROIDS = 8
+# The ray's frame: its third axis is the ray direction (Euler angles of no particular meaning).
+RAY_FRAME = np.linalg.qr(np.array([[0.9313, -0.2881, 0.2228], [0.3118, 0.9467, -0.0812],
+                                   [-0.1875, 0.1440, 0.9716]]))[0]
 CHUNK = 2048   # points per vectorised batch of the exact candidate distances
 
 
@@ -177,9 +182,11 @@ class TriangleMesh:
 
 
 class _TriangleBins:
-    """Triangles binned by their x-y bounding boxes, for ray crossings along +z."""
+    """Triangles binned by their bounding boxes across the ray (in RAY_FRAME, the ray along its
+    third axis), for ray crossings."""
 
     def __init__(self, corners: np.ndarray):
+        corners = corners @ RAY_FRAME
         self.corners = corners
         self.low = corners[:, :, :2].min(axis=(0, 1))
         span = np.maximum(corners[:, :, :2].max(axis=(0, 1)) - self.low, 1e-300)
@@ -197,7 +204,8 @@ class _TriangleBins:
         return np.clip(((xy - self.low) / self.size).astype(int), 0, self.count - 1)
 
     def crossings_above(self, points: np.ndarray) -> np.ndarray:
-        """How many triangles the ray from each point along +z crosses."""
+        """How many triangles the ray from each point crosses."""
+        points = points @ RAY_FRAME
         counts = np.zeros(len(points), dtype=np.int64)
         cells = self._cell(points[:, :2])
         keys = cells[:, 0] * self.count + cells[:, 1]

@@ -121,7 +121,7 @@ class MeshField:
             spline = make_interp_spline(nodes, coefficients, k=3, axis=axis)
             coefficients, knots = spline.c, knots + [spline.t]
         spline = ca.Function.bspline(f"sdf_{self.shape_key}", [list(k) for k in knots],
-                                     np.ravel(coefficients, order="F").tolist(), [3, 3, 3], 1, {})
+                                     np.ravel(coefficients, order="C").tolist(), [3, 3, 3], 1, {})
         x = ca.MX.sym("x", 3)
         self.spline = ca.Function(f"mesh_sdf_{self.shape_key}", [x], [spline(x)], {"never_inline": True})
         self.low = np.array([a[0] for a in axes])

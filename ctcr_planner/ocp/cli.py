@@ -93,8 +93,9 @@ def run_plan(args) -> int:
         print(json.dumps(_json_safe(summary)))
     else:
         print(f"{example.name}: {summary['status']}: {summary['message']}")
-        for key in ("objective", "M1", "J1", "J2", "J3", "tip_position_error", "tip_tangent_error_deg",
-                    "iterations", "solve_time_s"):
+        keys = ("objective", "M1", "J1", "J2", "J3", "tip_position_error", "tip_tangent_error_deg",
+                "iterations", "solve_time_s") + (("min_clearance",) if example.problem.obstacles else ())
+        for key in keys:
             print(f"  {key:22s} {summary[key]}")
         print(f"  y(t_k) [L (m), theta (rad)]:")
         for t, y in zip(summary["t"], summary["y"]):
