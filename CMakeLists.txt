@@ -20,17 +20,19 @@ find_package(builtin_interfaces REQUIRED)
 find_package(std_msgs REQUIRED)
 find_package(geometry_msgs REQUIRED)
 find_package(nav_msgs REQUIRED)
+find_package(shape_msgs REQUIRED)
 include(cmake/drop_missing_include_dirs.cmake)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   msg/ControlPoint.msg
   msg/ExecutionStatus.msg
+  msg/ObstacleSet.msg
   msg/PlanProgress.msg
   msg/PlanRequest.msg
   msg/PlanResult.msg
   msg/RecordingStatus.msg
   srv/ComputePlan.srv
-  DEPENDENCIES builtin_interfaces std_msgs geometry_msgs nav_msgs)
+  DEPENDENCIES builtin_interfaces std_msgs geometry_msgs nav_msgs shape_msgs)
 ctcr_drop_source_prefixed_interface_dirs(${PROJECT_NAME}__rosidl_generator_py)
 
 # The Python code goes into the package rosidl created (after it, so our __init__.py wins).

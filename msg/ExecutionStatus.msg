@@ -23,3 +23,6 @@ float64 progress
 bool clamped
 # Names of the joints that were clamped (empty if none).
 string[] clamped_joints
+# Smallest clearance [m] between the robot's surface and the latest `obstacles` set since this
+# trajectory started (inf without obstacles).
+float64 min_clearance

@@ -83,3 +83,7 @@ float64 orientation_tolerance
 # the paper's section 6.1; larger values make solves from arbitrary starts robust); 0: the
 # planner's default.
 float64 distance_smoothing
+# Clearance [m] the robot's surface (the outer radius of the outermost tube present) keeps from
+# every obstacle of the latest `obstacles` set at every time node and backbone point; 0: the
+# planner's default (its clearance parameter).
+float64 clearance

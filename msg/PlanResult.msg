@@ -11,6 +11,9 @@ uint8 STATUS_CANCELLED=6          # stopped on the caller's request (or planner 
 uint8 STATUS_UNSTABLE=7           # converged, but the motion would snap (issue 16): a node or a
                                   # continuation step between nodes leaves the stable branch or its
                                   # stability margin falls below delta / 2 (see message); no plan
+uint8 STATUS_COLLISION=8          # no collision-free plan (issue 21): the start configuration
+                                  # touches an obstacle, or every plan found comes closer to one than
+                                  # half the clearance (see message, min_clearance); no plan
 
 # request_id of the PlanRequest this answers.
 string request_id
@@ -40,6 +43,11 @@ geometry_msgs/Point final_tip_position
 # < 0 unstable), the minimum over the plan's nodes and the continuation steps between them; NaN
 # when no converged plan was checked.
 float64 stability_margin
+
+# Smallest clearance [m] between the robot's surface and the obstacles of the `obstacles` topic
+# over the plan's motion (its nodes and 10 points per interval), or for STATUS_COLLISION the
+# closest one reached; inf without obstacles, NaN when not checked.
+float64 min_clearance
 
 # Solver iterations and wall-clock solve time [s].
 uint32 iterations

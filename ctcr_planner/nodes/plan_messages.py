@@ -22,7 +22,7 @@ from ctcr_planner.msg import PlanResult as PlanResultMsg
 from ctcr_planner.ocp import (InvalidProblem, OrientationMode, PlanProblem, PlanResult, PlanStatus,
                               SolveProgress, TerminalMode, VolumeMeasure, Weights)
 from ctcr_planner.ocp.grid import resample_directions, resample_in_time
-from ctcr_planner.ocp.problem import PAPER_DISTANCE_SMOOTHING
+from ctcr_planner.ocp.problem import DEFAULT_CLEARANCE, PAPER_DISTANCE_SMOOTHING
 
 QUATERNION_NORM_TOLERANCE = 1e-3
 
@@ -93,12 +93,14 @@ def problem_from_request(msg: PlanRequest, request_id: str, *, initial_controls,
                          reference_controls, position_tolerance: float, length_unit: float,
                          terminal_mode: TerminalMode = TerminalMode.PENALTY,
                          orientation_tolerance: float = float(np.radians(1.0)),
-                         distance_smoothing: float = PAPER_DISTANCE_SMOOTHING) -> PlanProblem:
+                         distance_smoothing: float = PAPER_DISTANCE_SMOOTHING,
+                         obstacles=None, clearance: float = DEFAULT_CLEARANCE) -> PlanProblem:
     """The PlanProblem of a PlanRequest (SI). The keyword arguments are the planner's defaults:
     ``initial_controls`` is used when the request has none (the robot's joint state),
     ``reference_controls`` (None: derived by the planner) when it leaves them empty,
     ``terminal_mode`` for TERMINAL_DEFAULT, ``position_tolerance``, ``length_unit``,
-    ``orientation_tolerance`` and ``distance_smoothing`` when they are 0. The path's orientations are read only if
+    ``orientation_tolerance``, ``distance_smoothing`` and ``clearance`` when they are 0;
+    ``obstacles`` is the scene (the latest ``obstacles`` set). The path's orientations are read only if
     ``path_has_tangents``. Raises InvalidProblem for malformed message fields."""
     mode = _enum(OrientationMode, msg.orientation_mode, "orientation_mode")
     reference = msg.reference_controls if len(msg.reference_controls) else reference_controls
@@ -116,6 +118,7 @@ def problem_from_request(msg: PlanRequest, request_id: str, *, initial_controls,
         terminal_mode=_terminal_mode(msg.terminal_mode, terminal_mode),
         orientation_tolerance=msg.orientation_tolerance or orientation_tolerance,
         distance_smoothing=msg.distance_smoothing or distance_smoothing,
+        obstacles=obstacles, clearance=msg.clearance or clearance,
         request_id=request_id)
     if mode == OrientationMode.TANGENT:
         problem.target_tangent = np.array([msg.target_tangent.x, msg.target_tangent.y,
@@ -176,7 +179,8 @@ def request_from_problem(problem: PlanProblem, intervals: int, frame_id: str) ->
         position_tolerance=float(problem.position_tolerance),
         terminal_mode={mode: value for value, mode in TERMINAL_MODES.items()}[problem.terminal_mode],
         orientation_tolerance=float(problem.orientation_tolerance),
-        distance_smoothing=float(problem.distance_smoothing))
+        distance_smoothing=float(problem.distance_smoothing),
+        clearance=float(problem.clearance))
     request.header.frame_id = frame_id
     if problem.target_tangent is not None:
         request.target_tangent = _vector3(problem.target_tangent)
@@ -213,6 +217,7 @@ def result_message(result: PlanResult, header: Header, n_tubes: int) -> PlanResu
         tip_position_error=result.tip_position_error, tip_tangent_error=result.tip_tangent_error,
         final_tip_position=_point(result.final_tip_position),
         stability_margin=float(result.stability_margin),
+        min_clearance=float(result.min_clearance),
         iterations=result.iterations, solve_time=result.solve_time, n_tubes=n_tubes,
         points=_control_points(result, n_tubes) if result.status in
         (PlanStatus.SUCCEEDED, PlanStatus.UNREACHABLE, PlanStatus.TIME_LIMIT) else [])

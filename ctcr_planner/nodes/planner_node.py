@@ -75,6 +75,7 @@ from .common import (DEFAULT_ROBOT_FILE, ParamSpec, array_parameter, check_choic
                      declare_parameters, resolve_robot_file, run_node, usage_text)
 from .deferred_service import DeferredService, PendingCall
 from .markers import plan_markers
+from .obstacles import ObstacleInput
 from .plan_messages import (position_array, problem_from_request, progress_message, result_message,
                             trajectory_message, z_axis)
 from .topics import COMPUTE_PLAN_SERVICE, QOS
@@ -134,18 +135,22 @@ PARAMETERS = (
     ParamSpec("orientation_tolerance", float(np.radians(1.0)),
               "tip tangent/orientation angle [rad] allowed at t = 1 by the reach constraint",
               (1e-6, 3.14)),
+    ParamSpec("clearance", 0.001, "clearance [m] of the robot's surface from the obstacles of the "
+              "latest obstacles set (issue 21)", (0.0, 0.1)),
 )
 
 # PlanRequest fields that stand for the parameter of the same name (0: the parameter's value):
 # a request's non-zero value must be in the parameter's range (PARAMETERS: one source of ranges).
 PARAMETER_FIELDS = ("intervals", "time_limit", "length_unit", "position_tolerance",
-                    "orientation_tolerance", "distance_smoothing")
+                    "orientation_tolerance", "distance_smoothing", "clearance")
 
 INTERFACES = (
     ("subscribes", "target_pose", "geometry_msgs/PoseStamped"),
     ("subscribes", "target_path", "nav_msgs/Path"),
     ("subscribes", "plan_request", "ctcr_planner/PlanRequest"),
     ("subscribes", "joint_states", "sensor_msgs/JointState (initial condition)"),
+    ("subscribes", "obstacles", "ctcr_planner/ObstacleSet (transient_local; the scene)"),
+    ("publishes", "obstacle_markers", "visualization_msgs/MarkerArray (transient_local)"),
     ("publishes", "planned_trajectory", "trajectory_msgs/JointTrajectory (transient_local)"),
     ("publishes", "planned_backbone", "visualization_msgs/MarkerArray (transient_local)"),
     ("publishes", "plan_result", "ctcr_planner/PlanResult (transient_local)"),
@@ -203,6 +208,7 @@ class PlannerNode(Node):
         self.create_subscription(PlanRequest, "plan_request", self._on_plan_request,
                                  QOS["plan_request"])
         self.create_subscription(JointState, "joint_states", self._on_joint_state, QOS["joint_states"])
+        self.obstacles = ObstacleInput(self, lambda: self._parameter("frame_id"), markers=True)
         DeferredService(self, ComputePlan, COMPUTE_PLAN_SERVICE, self._on_compute_plan,
                         QOS["compute_plan"])
         self._worker = threading.Thread(target=self._work, name="planner_worker", daemon=True)
@@ -390,7 +396,8 @@ class PlannerNode(Node):
             length_unit=self._parameter("length_unit"),
             terminal_mode=TERMINAL_MODES[self._parameter("terminal_mode")],
             orientation_tolerance=self._parameter("orientation_tolerance"),
-            distance_smoothing=self._parameter("distance_smoothing"))
+            distance_smoothing=self._parameter("distance_smoothing"),
+            obstacles=self.obstacles.current(), clearance=self._parameter("clearance"))
         intervals = int(request.intervals) or self._parameter("intervals")
         problem = validate_problem(problem, self.robot, intervals)
         time_limit = request.time_limit or self._parameter("time_limit")

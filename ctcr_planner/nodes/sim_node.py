@@ -16,7 +16,9 @@ Publishes ``joint_states`` at ``rate_hz``; ``tip_pose``, ``backbone`` markers (f
 of ctcr_planner.model) and a periodic ``execution_status`` at ``visualization_rate_hz``; the
 status also on every change (EXECUTING, REJECTED, ABORTED when replaced; at the end SUCCEEDED
 only if every joint is within REACHED_TOLERANCE of the last point, else ABORTED with the
-deviation and its cause, e.g. a clamp).
+deviation and its cause, e.g. a clamp). Every status carries ``min_clearance``: the smallest
+clearance between the robot's surface and the latest ``obstacles`` set over the trajectory's
+visualised states and its end (issue 21; ``ocp.collision.backbone_clearance``).
 """
 
 from __future__ import annotations
@@ -39,10 +41,13 @@ from ctcr_planner.model import KinematicsError, load_robot, shared_model
 from ctcr_planner.model.joints import (clamp_joints, controls_to_joints, joint_names,
                                        joints_to_controls, order_by_name)
 from ctcr_planner.msg import ExecutionStatus
+from ctcr_planner.ocp import InvalidProblem
+from ctcr_planner.ocp.collision import backbone_clearance
 
 from .common import (DEFAULT_ROBOT_FILE, ParamSpec, declare_parameters, resolve_robot_file,
                      run_node, usage_text)
 from .markers import robot_markers
+from .obstacles import ObstacleInput
 from .topics import EXECUTED_TRAJECTORY_QOS, QOS
 
 # Paper section 6.1's y(0): L = (0.04, 0.06, 0.05) m (note 10: unit 0.1 m), theta = (0.5, 3.64, 3.84).
@@ -75,6 +80,7 @@ INTERFACES = (
     ("publishes", "joint_states", "sensor_msgs/JointState"),
     ("publishes", "tip_pose", "geometry_msgs/PoseStamped"),
     ("publishes", "backbone", "visualization_msgs/MarkerArray"),
+    ("subscribes", "obstacles", "ctcr_planner/ObstacleSet (transient_local; for min_clearance)"),
     ("publishes", "execution_status", "ctcr_planner/ExecutionStatus (transient_local)"),
 )
 
@@ -324,13 +330,15 @@ def parse_trajectory(data: bytes, n_tubes: int) -> tuple[Time, np.ndarray, np.nd
 
 @dataclass
 class Execution:
-    """A trajectory being executed: its profile, stamp, sim time elapsed, clamped joints."""
+    """A trajectory being executed: its profile, stamp, sim time elapsed, clamped joints, the
+    smallest clearance to the obstacles so far [m]."""
 
     profile: VelocityProfile
     stamp: Time
     final_positions: np.ndarray
     elapsed: float = 0.0
     clamped: set = field(default_factory=set)
+    min_clearance: float = float("inf")
 
     @property
     def progress(self) -> float:
@@ -363,6 +371,7 @@ class SimNode(Node):
         # deserialisation of 100,000 points stalled joint_states for 2.6 s
         self.create_subscription(JointTrajectory, "planned_trajectory", self._on_trajectory,
                                  EXECUTED_TRAJECTORY_QOS, raw=True)
+        self.obstacles = ObstacleInput(self, lambda: self.frame_id)
         self.create_timer(self.step, self._integrate)
         self.create_timer(1.0 / value("visualization_rate_hz"), self._visualize)
         self._publish_status(ExecutionStatus.STATE_IDLE, "holding the initial state")
@@ -446,6 +455,7 @@ class SimNode(Node):
         naming the farthest joint (a clamp, or a trajectory that did not start here)."""
         self.execution = None
         self.velocities = np.zeros(2 * self.n_tubes)
+        self._track_clearance(execution)
         deviation = np.abs(self.joints - execution.final_positions)
         error = float(deviation.max())
         if error <= REACHED_TOLERANCE:
@@ -469,12 +479,14 @@ class SimNode(Node):
     def _publish_status(self, state: int, message: str, execution: Execution | None = None,
                         stamp: Time | None = None) -> None:
         """ExecutionStatus of ``execution`` (progress, clamps), or of the trajectory ``stamp``."""
-        status = ExecutionStatus(header=self._header(), state=state, message=message)
+        status = ExecutionStatus(header=self._header(), state=state, message=message,
+                                 min_clearance=float("inf"))
         if execution is not None:
             status.trajectory_stamp = execution.stamp
             status.progress = execution.progress
             status.clamped = bool(execution.clamped)
             status.clamped_joints = sorted(execution.clamped)
+            status.min_clearance = execution.min_clearance
         elif stamp is not None:
             status.trajectory_stamp = stamp
         self._status_pub.publish(status)
@@ -483,11 +495,7 @@ class SimNode(Node):
         """tip_pose and backbone markers of the current state; periodic status while executing."""
         if self.execution is not None:
             self._publish_status(ExecutionStatus.STATE_EXECUTING, "executing", self.execution)
-        try:
-            self._backbone = self._forward_kinematics()
-        except KinematicsError as exc:
-            self.get_logger().warning(f"forward kinematics failed: {exc}",
-                                      throttle_duration_sec=5.0)
+        if not self._track_clearance(self.execution):
             return
         header = self._header()
         pose = PoseStamped(header=header)
@@ -498,6 +506,24 @@ class SimNode(Node):
         pose.pose.orientation.z, pose.pose.orientation.w = float(q[2]), float(q[3])
         self._tip_pub.publish(pose)
         self._marker_pub.publish(robot_markers(header, self._backbone, self.n_tubes))
+
+    def _track_clearance(self, execution: Execution | None) -> bool:
+        """The current state's backbone (False if its forward kinematics fails) and, during an
+        execution, its clearance to the latest obstacle set."""
+        try:
+            self._backbone = self._forward_kinematics()
+        except KinematicsError as exc:
+            self.get_logger().warning(f"forward kinematics failed: {exc}",
+                                      throttle_duration_sec=5.0)
+            return False
+        try:
+            scene = self.obstacles.current()
+        except InvalidProblem:   # planner_node reports the invalid set
+            return True
+        if execution is not None and len(scene):
+            execution.min_clearance = min(execution.min_clearance, backbone_clearance(
+                self.robot, scene, self._backbone).value)
+        return True
 
     def _forward_kinematics(self):
         y = joints_to_controls(self.joints, self.n_tubes)

@@ -36,6 +36,8 @@ QOS = {
     "tip_pose": _profile(10),
     "execution_status": _profile(10, latched=True),
     "recording_status": _profile(1, latched=True),
+    "obstacles": _profile(1, latched=True),          # the latest scene (issue 21)
+    "obstacle_markers": _profile(1, latched=True),
 }
 
 # recorder_node's RecordingStatus, private to the node: /recorder/status under its default name.

@@ -18,13 +18,21 @@ Each IPOPT solve of such a request (:func:`run`):
    Between points and between nodes the rows cannot see the obstacles; this closes those gaps.
 4. Otherwise the result stays COLLISION, with the smallest clearance reached.
 
+The time limit covers the solves, not the builds: the time taken to select the obstacles (a new
+mesh shape's B-spline) and to build an NLP of a new slot tier or mesh is added to the deadline.
+
 A start whose clearance is <= 0 (in contact) is COLLISION before any solve (:func:`start_collision`);
 a start within ``clearance`` is planned from (node 0 has no rows). In reach mode the inverse-
-kinematics solutions that keep the clearance are tried first (:func:`clear_first`).
+kinematics solutions that keep the clearance are tried first (:func:`clear_first`), and each
+solve starts from the first motion towards its terminal configuration that keeps the clearance at
+the nodes (:func:`start_path`): straight in the joints, or through the midpoint with the lengths
+retracted to a share RETRACTIONS of theirs (the robot pulls back and extends again); if none
+does, the one that comes least close.
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,6 +48,9 @@ SELECTION_MARGIN = 0.02    # [m] beyond clearance + radius: obstacles this near 
 CLEARANCE_RETRIES = 3
 INFLATION = 1.5
 REFINE_WINDOW = 2          # samples either side of a violation's arclength
+ITERATION_LIMIT = 150     # per solve in reach mode (reach.REACH_ITERATION_LIMIT without obstacles)
+ROW_MARGIN = 0.5          # the rows start at clearance (1 + ROW_MARGIN): the check asks half of it
+RETRACTIONS = (1.0, 0.7, 0.4)   # length share at the midpoint of the candidate starts (1: straight)
 
 
 @dataclass
@@ -87,7 +98,8 @@ def select(planner, problem, start_point) -> ObstacleRows:
     if problem.path_positions is not None:
         points.append(problem.path_positions)
     ranked = _ranked_near(problem.obstacles, np.vstack(points), _margin(planner, problem))
-    extra = np.zeros((planner.intervals + 1, point_count(planner.model.n_samples)))
+    extra = np.full((planner.intervals + 1, point_count(planner.model.n_samples)),
+                    ROW_MARGIN * problem.clearance)
     return _rows(problem.obstacles, ranked, extra)
 
 
@@ -111,9 +123,11 @@ def refined(planner, problem, rows: ObstacleRows, result: PlanResult) -> Obstacl
 
 def run(planner, problem, start_point, callback, budget, iteration_limit, reserve) -> PlanResult:
     """The solves of one start among obstacles (module docstring, steps 1-4)."""
+    tic = time.perf_counter()
     rows = select(planner, problem, start_point)
     for attempt in range(CLEARANCE_RETRIES + 1):
         built = planner.built_nlp(problem, rows.spec)
+        budget.deadline += time.perf_counter() - tic   # the limit covers solving, not builds
         if isinstance(start_point, SolverState) and start_point.key != built.key:
             start_point = start_point.w   # another NLP's point: a primal start
         result = planner.solve_once(built, problem, start_point, callback, budget, iteration_limit,
@@ -121,11 +135,35 @@ def run(planner, problem, start_point, callback, budget, iteration_limit, reserv
         if (result.status != PlanStatus.COLLISION or not result.collisions
                 or attempt == CLEARANCE_RETRIES or budget.remaining() <= reserve):
             break
+        tic = time.perf_counter()
         rows = refined(planner, problem, rows, result)
         start_point = result.solver_state.w   # primal: a warm start's small mu fits raised bounds badly
     if attempt:
         result.message += f" (after {attempt} clearance refinement(s))"
     return result
+
+
+def start_path(planner, built, problem, initial, y_end) -> np.ndarray:
+    """The start w of a solve towards ``y_end`` (module docstring): the first candidate whose
+    node backbones (samples) keep the clearance, else the one with the largest clearance."""
+    n, y0, best = planner.robot.n_tubes, problem.initial_controls, None
+    radii = None
+    for share in RETRACTIONS:
+        via = None if share == 1.0 else np.concatenate([share * (y0[:n] + y_end[:n]) / 2,
+                                                        (y0[n:] + y_end[n:]) / 2])
+        w = planner.interpolated_start(built, problem, initial, y_end, via)
+        Y, _, X = planner.variables.unpack(w)
+        lowest = np.inf
+        for y, Xk in zip(Y.T[1:], X[1:]):
+            points = np.asarray(planner.verifier.backbone_positions(Xk, y)).T
+            if radii is None:
+                radii = np.full(len(points), float(planner.robot.outer_radii.max()))
+            lowest = min(lowest, problem.obstacles.clearance(points, radii).value)
+        if lowest >= problem.clearance:
+            return w
+        if best is None or lowest > best[0]:
+            best = (lowest, w)
+    return best[1]
 
 
 def start_collision(planner, problem, initial) -> PlanResult | None:

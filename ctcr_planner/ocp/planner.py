@@ -291,12 +291,20 @@ class Planner:
                 ubg[k * ocp.n_node_rows + rows.start:k * ocp.n_node_rows + rows.stop] = np.inf
         return lbx, ubx, lbg, ubg
 
-    def interpolated_start(self, built: BuiltNlp, problem: PlanProblem, initial, y_end) -> np.ndarray:
-        """w of the motion y(t) = y(0) + t (y_end - y(0)) with the equilibria at the nodes
-        (forward kinematics, each node warm-started from the previous one; the sweep's guess
-        where it fails). y_end = y(0) is the constant start of penalty mode."""
+    def interpolated_start(self, built: BuiltNlp, problem: PlanProblem, initial, y_end,
+                           via=None) -> np.ndarray:
+        """w of the motion y(t) = y(0) + t (y_end - y(0)) (through ``via`` at t = 1/2 if given,
+        piecewise linear) with the equilibria at the nodes (forward kinematics, each node
+        warm-started from the previous one; the sweep's guess where it fails). y_end = y(0) is
+        the constant start of penalty mode."""
         m, y0 = self.intervals, problem.initial_controls
-        Y = y0[:, None] + (np.asarray(y_end, float) - y0)[:, None] * time_nodes(m)[None, :]
+        t = time_nodes(m)[None, :]
+        if via is None:
+            Y = y0[:, None] + (np.asarray(y_end, float) - y0)[:, None] * t
+        else:
+            y_end, via = np.asarray(y_end, float), np.asarray(via, float)
+            Y = np.where(t <= 0.5, y0[:, None] + (via - y0)[:, None] * 2 * t,
+                         via[:, None] + (y_end - via)[:, None] * (2 * t - 1))
         X = [initial.X]
         if np.array_equal(y_end, y0):   # the constant start: every node is y(0)'s equilibrium
             return built.ocp.variables.pack(Y, np.zeros((y0.size, m)), X * (m + 1))

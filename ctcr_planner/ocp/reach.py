@@ -6,7 +6,8 @@ its own (penalty-mode solves keep the NLP without these rows). Terminal configur
 multi-start inverse kinematics (``ik.py``), searched lazily: first the follow-the-leader
 configuration that reaches the target (position targets with a derived y_FTL), then the general
 solutions nearest y(0). Each attempt starts IPOPT from y(t) interpolated linearly from y(0) to a
-terminal configuration, with the equilibria at the nodes (a feasible start), and is stopped after
+terminal configuration (among obstacles: the first of ``avoidance.start_path``'s candidates that keeps
+the clearance), with the equilibria at the nodes (a feasible start), and is stopped after
 REACH_ITERATION_LIMIT iterations; at most MAX_REACH_ATTEMPTS attempts, then the verified
 straight-line motion to the first solution is the plan. A target no IK start reaches (searched
 within IK_TIME_SHARE of the time limit) is UNREACHABLE, planned to the nearest reachable pose. The
@@ -49,7 +50,8 @@ REACH_TIGHTENING = 1e-2
 IK_TIME_SHARE = 0.3
 # Reach mode: at most this many IPOPT solves per request (one per start), each stopped after this
 # many iterations: from a feasible start the section 6 weights converge in 7-40 iterations
-# (bench/reach.py), and a solve that has not converged by then rarely does within a time limit.
+# (bench/reach.py), and a solve that has not converged by then rarely does within a time limit
+# (among obstacles avoidance.ITERATION_LIMIT: going around one takes more).
 MAX_REACH_ATTEMPTS = 3
 REACH_ITERATION_LIMIT = 60
 # Reach mode's IPOPT attempts stop this share of the time limit before it, so that the iteration
@@ -117,8 +119,11 @@ def reach(planner, built: BuiltNlp, problem: PlanProblem, initial, state, termin
             start_point = start
         else:
             first = start.controls if first is None else first
-            start_point = planner.interpolated_start(built, problem, initial, start.controls)
-        result = planner.run(built, problem, start_point, callback, budget, REACH_ITERATION_LIMIT,
+            start_point = (avoidance.start_path(planner, built, problem, initial, start.controls)
+                           if problem.obstacles else
+                           planner.interpolated_start(built, problem, initial, start.controls))
+        limit = avoidance.ITERATION_LIMIT if problem.obstacles else REACH_ITERATION_LIMIT
+        result = planner.run(built, problem, start_point, callback, budget, limit,
                              FALLBACK_RESERVE * budget.limit)
         if result.status in (PlanStatus.SUCCEEDED, PlanStatus.CANCELLED, PlanStatus.PREEMPTED):
             if failures:
