@@ -15,12 +15,14 @@ keeps every backbone of D (40 configurations, densified to 0.5 mm) and of F's st
 clearance exists. The scene is planned with clearance 1 mm.
 
 Reported: the share SUCCEEDED with the tip within 1 mm and the smallest clearance >= 0 by an
-independent check (a 16-step forward-kinematics model at 10 points per interval, backbones
-densified linearly to 0.5 mm, closed-form sphere and capsule distances written here), the
-distribution of that clearance, solve times, statuses. Scaling: for ``--scaling-scenes`` scenes,
+independent check (a 48-step forward-kinematics model at 10 points per interval, its samples
+(<= 2.1 mm apart; chords within ~10 um of the curve) densified linearly to 0.5 mm, closed-form
+sphere and capsule distances written here), the distribution of that clearance, the time per
+request (wall and the process's CPU time: on a shared machine the wall time is the CPU time
+times the load), statuses. Scaling: for ``--scaling-scenes`` scenes,
 background spheres (radius 2-5 mm, at least 30 mm from F, D and y(0)'s backbone) are added up to
-each of ``--sizes`` primitives; the solve times (median of 3, after a warm-up solve so that NLP
-builds are not counted) are compared within the run.
+each of ``--sizes`` primitives; the CPU times of the requests (median of 3, after a warm-up solve
+so that NLP builds are not counted) are compared within the run.
 """
 
 import argparse
@@ -152,9 +154,9 @@ def make_scene(planner, fine, seed):
 
 
 def solve_scene(planner, fine, problem, time_limit):
-    tic = time.perf_counter()
+    tic, cpu = time.perf_counter(), time.process_time()
     result = planner.solve(problem, time_limit=time_limit)
-    elapsed = time.perf_counter() - tic
+    elapsed = (time.perf_counter() - tic, time.process_time() - cpu)
     if not result.status.has_plan:
         return result, elapsed, np.nan, np.nan
     backbones = motion(fine, result.controls, 10)
@@ -185,7 +187,7 @@ def main(argv=None) -> int:
     print(machine_line())
     robot = load_robot(default_robot_file())
     planner = Planner(robot, intervals=10)
-    fine = KinematicsModel(robot, substeps=16)
+    fine = KinematicsModel(robot, substeps=48)
     rows, seed, scenes = [], args.seed, []
     while len(rows) < args.scenes:
         made = make_scene(planner, fine, seed)
@@ -201,7 +203,8 @@ def main(argv=None) -> int:
         print(f"scene {len(rows):3d} (seed {seed - 1}): {len(problem.obstacles)} obstacle(s), free plan "
               f"clearance {1e3 * free_clearance:7.3f} mm -> {result.status.name:11s} "
               f"clearance {1e3 * lowest:7.3f} mm (planner {1e3 * result.min_clearance:7.3f}), tip "
-              f"{1e3 * tip_error:6.3f} mm, {elapsed:6.2f} s {'ok' if ok else 'FAIL ' + result.message[:160]}",
+              f"{1e3 * tip_error:6.3f} mm, {elapsed[0]:6.2f} s (CPU {elapsed[1]:5.2f} s) "
+              f"{'ok' if ok else 'FAIL ' + result.message[:160]}",
               flush=True)
     report(rows)
     if args.scaling_scenes:
@@ -212,7 +215,8 @@ def main(argv=None) -> int:
 def report(rows):
     ok = [r[-1] for r in rows]
     lowest = np.array([r[2] for r in rows if r[0].status.has_plan])
-    times = np.array([r[1] for r in rows])
+    times = np.array([r[1][0] for r in rows])
+    cpu = np.array([r[1][1] for r in rows])
     free = np.array([r[4] for r in rows])
     statuses = {}
     for r in rows:
@@ -224,8 +228,9 @@ def report(rows):
     if lowest.size:
         print(f"independent smallest clearance of the plans [mm]: min {1e3 * lowest.min():.3f}, "
               f"p5 {1e3 * np.percentile(lowest, 5):.3f}, median {1e3 * np.median(lowest):.3f}")
-    print(f"time per request [s]: p50 {np.median(times):.2f}, p95 {np.percentile(times, 95):.2f}, "
-          f"max {times.max():.2f}")
+    for name, values in (("wall", times), ("CPU", cpu)):
+        print(f"{name} time per request [s]: p50 {np.median(values):.2f}, "
+              f"p95 {np.percentile(values, 95):.2f}, max {values.max():.2f}")
     refined = sum("refinement" in r[0].message for r in rows)
     print(f"plans that needed a clearance refinement: {refined}")
 
@@ -242,16 +247,16 @@ def scaling(planner, fine, scenes, sizes, time_limit):
             scene = Scene(near + clutter[:size - len(near)])
             timed = []
             for _ in range(3):
-                tic = time.perf_counter()
+                cpu = time.process_time()
                 result = planner.solve(dataclasses.replace(problem, obstacles=scene),
                                        time_limit=time_limit)
-                timed.append(time.perf_counter() - tic)
+                timed.append(time.process_time() - cpu)
             totals[size].append(np.median(timed))
-            print(f"  {size:5d} primitives: {np.median(timed):6.3f} s ({result.status.name}, "
+            print(f"  {size:5d} primitives: CPU {np.median(timed):6.3f} s ({result.status.name}, "
                   f"min clearance {1e3 * result.min_clearance:.3f} mm)", flush=True)
     base = np.mean(totals[sizes[0]])
     for size in sizes:
-        print(f"  mean over the scenes, {size:5d} primitives: {np.mean(totals[size]):6.3f} s, "
+        print(f"  mean over the scenes, {size:5d} primitives: CPU {np.mean(totals[size]):6.3f} s, "
               f"{np.mean(totals[size]) / base:.2f}x the {sizes[0]}-primitive time")
 
 

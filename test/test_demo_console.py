@@ -29,7 +29,7 @@ class Closed:
 def result(**fields):
     values = dict(message="converged", objective=0.0123456789, m1=1.5e-7, j1=0.0, j2=2.0,
                   j3=12.25, tip_position_error=0.00042, tip_tangent_error=0.0174533,
-                  iterations=37, solve_time=1.234567, request_id="r")
+                  iterations=37, solve_time=1.234567, request_id="r", min_clearance=float("inf"))
     values.update(fields)
     return SimpleNamespace(**values)
 
@@ -55,6 +55,10 @@ def test_the_summary_rows_show_the_result_with_units_and_notes():
                                                              1.0, Path("/r")))
     assert not_executed["execution time"] == ("-", "not executed")
     assert not_executed["objective J"][1] == "length unit m"
+    assert "min clearance" not in table   # no obstacles
+    among = dict((r[0], r[1:]) for r in summary_rows(result(min_clearance=0.00119), "SUCCEEDED",
+                                                     5.0, 2.5, 0.1, Path("/r"), 0.00118))
+    assert among["min clearance"] == ("0.00119", "m to the obstacles (plan); executed: 0.00118 m")
 
 
 def test_the_summary_table_aligns_the_columns_between_two_rules():

@@ -80,7 +80,7 @@ def assert_result_equal(got: PlanResult, sent: PlanResult):
 
 def test_status_constants_are_distinct():
     codes = [getattr(PlanResult, name) for name in dir(PlanResult) if name.startswith("STATUS_")]
-    assert sorted(codes) == list(range(8))
+    assert sorted(codes) == list(range(9))
 
 
 @pytest.mark.parametrize("message_type,make,check", [

@@ -18,7 +18,7 @@ from ctcr_planner.msg import ExecutionStatus, ObstacleSet, PlanResult
 from ctcr_planner.nodes.obstacles import obstacle_message, scene_from_message
 from ctcr_planner.nodes.plan_messages import request_from_problem
 from ctcr_planner.nodes.topics import QOS
-from ctcr_planner.ocp import InvalidProblem
+from ctcr_planner.ocp import InvalidProblem, PlanStatus
 from ctcr_planner.ocp.examples import find_example, load_example
 
 SOLVE_TIMEOUT = 120.0   # s: the clearance NLP's build and a few solves on a loaded machine
@@ -124,3 +124,4 @@ def test_obstacle_sets_round_trip_every_kind():
         np.testing.assert_allclose(a.signed_distance(points), b.signed_distance(points), atol=1e-12)
     with pytest.raises(InvalidProblem, match="frame"):
         scene_from_message(obstacle_message(scene, Header(frame_id="world")), FRAME)
+    assert int(PlanStatus.COLLISION) == PlanResult.STATUS_COLLISION

@@ -13,5 +13,6 @@ terminal_mode: constraint
 weights: {lambda0: 400, lambda2: 0, lambda3: 5}
 position_tolerance: 0.01
 clearance: 0.01
+time_limit: 30   # [s] the demo's request: going around takes a few solves (planner_node: 3 s)
 scene:
   - {type: sphere, center: [-0.306, 0.116, 1.460], radius: 0.04}

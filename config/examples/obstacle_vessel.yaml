@@ -13,6 +13,7 @@ terminal_mode: constraint
 weights: {lambda0: 400, lambda2: 0, lambda3: 5}
 position_tolerance: 0.01
 clearance: 0.01
+time_limit: 30   # [s] the demo's request: going around takes a few solves (planner_node: 3 s)
 scene:
   - {type: mesh, file: ../meshes/bent_vessel.obj, scale: 0.001, center: [-0.3995, 0.1514, 1.46],
      orientation: [0.0, 0.0, 0.98363, 0.18018]}

@@ -4,8 +4,9 @@
 The plan shown is the last ``plan_result`` with a plan (SUCCEEDED or UNREACHABLE: not a
 TIME_LIMIT iterate, whose controls would sit next to an earlier plan's markers); its
 ``plan_request`` (same request_id) gives the tangent target. The backbone figure uses the ``planned_backbone`` markers
-(doc/ARCHITECTURE.md conventions); the tangent angle needs the tip tangent at every time node,
-computed with the model's forward kinematics from the planned controls.
+(doc/ARCHITECTURE.md conventions) and draws the last ``obstacle_markers`` (issue 21) as translucent
+surfaces; the tangent angle needs the tip tangent at every time node, computed with the model's
+forward kinematics from the planned controls.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from .reader import Bag, BagError
 
 PLAN_RESULT, PLAN_REQUEST = "/plan_result", "/plan_request"
 PLANNED_BACKBONE, TARGET_POSE = "/planned_backbone", "/target_pose"
+OBSTACLE_MARKERS = "/obstacle_markers"
 DPI = 200
 
 
@@ -30,6 +32,7 @@ class PlanData:
     request: object = None       # ctcr_planner/PlanRequest
     backbone: object = None      # visualization_msgs/MarkerArray
     target_pose: object = None   # geometry_msgs/PoseStamped
+    obstacles: object = None     # visualization_msgs/MarkerArray (the planner's obstacle markers)
 
 
 def load_plan(bag: Bag) -> PlanData:
@@ -40,8 +43,8 @@ def load_plan(bag: Bag) -> PlanData:
     with_plan = {int(status) for status in PlanStatus if status.has_plan}
     data = PlanData()
     requests = {}
-    topics = [t for t in (PLAN_RESULT, PLAN_REQUEST, PLANNED_BACKBONE, TARGET_POSE)
-              if t in bag.topics]
+    topics = [t for t in (PLAN_RESULT, PLAN_REQUEST, PLANNED_BACKBONE, TARGET_POSE,
+                          OBSTACLE_MARKERS) if t in bag.topics]
     for raw, msg in bag.decoded(topics):
         if raw.topic == PLAN_RESULT:
             if msg.status in with_plan and len(msg.points) > 0:
@@ -53,6 +56,8 @@ def load_plan(bag: Bag) -> PlanData:
             data.backbone = msg
         elif raw.topic == TARGET_POSE:
             data.target_pose = msg
+        elif raw.topic == OBSTACLE_MARKERS:
+            data.obstacles = msg
     if data.result is not None and data.result.request_id in requests:
         data.request = requests[data.result.request_id]
     return data
@@ -128,15 +133,25 @@ def _xyz_mm(points) -> np.ndarray:
     return 1e3 * np.array([[p.x, p.y, p.z] for p in points]).reshape(-1, 3)
 
 
-def plot_backbone(markers, n_tubes: int | None, path: Path) -> Path:
+def plot_backbone(markers, n_tubes: int | None, path: Path, obstacles=None) -> Path:
     """Fig. 2a: backbones at the time nodes (sections coloured by tube count) and the tip trace;
     left the whole robot, right a close-up of the tip region (:func:`tip_region`), where small
-    motions such as 6.3's reorientation are visible."""
+    motions such as 6.3's reorientation are visible; the ``obstacles`` markers as surfaces."""
     from matplotlib.lines import Line2D
 
     plt, fig = _figure(figsize=(11, 5.5))
     whole, close_up = (fig.add_subplot(1, 2, i, projection="3d") for i in (1, 2))
     legend, everything, tip_points = {}, [np.zeros((1, 3))], []
+    for m in (obstacles.markers if obstacles is not None else []):
+        surface = obstacle_surface(m)
+        if surface is None:
+            continue
+        vertices, faces = surface
+        legend.setdefault("obstacle", OBSTACLE_COLOUR)
+        for ax in (whole, close_up):
+            ax.plot_trisurf(*vertices.T, triangles=faces, color=OBSTACLE_COLOUR, alpha=0.35,
+                            linewidth=0, axlim_clip=True)
+        everything.append(vertices)
     for m in markers.markers:
         drawing = _marker_drawing(m, n_tubes, legend)
         if drawing is None:
@@ -153,7 +168,8 @@ def plot_backbone(markers, n_tubes: int | None, path: Path) -> Path:
         _set_axes(close_up, *tip_region(np.vstack(tip_points)), "Tip region (close-up)")
     else:
         close_up.remove()
-    labels = {"tip_trace": "tip trace", "path": "requested path", "target": "target"}
+    labels = {"tip_trace": "tip trace", "path": "requested path", "target": "target",
+              "obstacle": "obstacles"}
     handles = [Line2D([], [], color=c, marker="o" if k == "target" else None,
                       linestyle="none" if k == "target" else "-",
                       label=labels.get(k, f"{k} tube{'s' if k != 1 else ''}"))
@@ -182,6 +198,44 @@ def _marker_drawing(m, n_tubes: int | None, legend: dict):
     return None
 
 
+OBSTACLE_COLOUR = (1.0, 0.55, 0.1)
+
+
+def obstacle_surface(m):
+    """(vertices [mm] (V, 3), triangles (T, 3)) of an obstacle marker (SPHERE, CUBE, CYLINDER,
+    TRIANGLE_LIST) in the marker's frame, or None for other markers."""
+    from ctcr_planner.model.primitives import rotation_matrix
+
+    if m.ns != "obstacles" or m.type not in (m.SPHERE, m.CUBE, m.CYLINDER, m.TRIANGLE_LIST):
+        return None
+    scale = np.array([m.scale.x, m.scale.y, m.scale.z])
+    if m.type == m.TRIANGLE_LIST:
+        local = np.array([[p.x, p.y, p.z] for p in m.points]).reshape(-1, 3)
+        faces = np.arange(len(local)).reshape(-1, 3)
+    elif m.type == m.CUBE:
+        local = (np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
+                 * scale / 2)
+        faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                          [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    else:   # rings of a surface of revolution about z: latitudes, or cap centre, rims, cap centre
+        latitudes = np.linspace(0, np.pi, 13)
+        radius, height = ((np.sin(latitudes), -np.cos(latitudes)) if m.type == m.SPHERE else
+                          (np.array([0.0, 1.0, 1.0, 0.0]), np.array([-1.0, -1.0, 1.0, 1.0])))
+        around = np.linspace(0, 2 * np.pi, 25)[:-1]
+        local = np.column_stack([np.outer(radius, np.cos(around)).ravel(),
+                                 np.outer(radius, np.sin(around)).ravel(),
+                                 np.repeat(height, len(around))]) * scale / 2
+        a = np.arange(len(around))
+        lower, upper = [r * len(a) for r in range(len(height) - 1)], [r * len(a) for r in range(1, len(height))]
+        b = np.roll(a, -1)
+        faces = np.vstack([np.column_stack([lo + a, lo + b, up + a]) for lo, up in zip(lower, upper)]
+                          + [np.column_stack([lo + b, up + b, up + a]) for lo, up in zip(lower, upper)])
+    q = m.pose.orientation
+    rotation = rotation_matrix("obstacle marker", [q.x, q.y, q.z, q.w])
+    position = np.array([m.pose.position.x, m.pose.position.y, m.pose.position.z])
+    return 1e3 * (local @ rotation.T + position), faces
+
+
 TIP_REGION_MIN_HALF_WIDTH = 10.0   # [mm] of the close-up's cube
 CLOSE_UP_SPACING = 0.2             # [mm] between the points of a line in the close-up
 
@@ -206,7 +260,7 @@ def _legend_order(item) -> tuple:
     key = item[0]
     if isinstance(key, int):
         return (0, -key)
-    return (1, ("tip_trace", "path", "target").index(key))
+    return (1, ("tip_trace", "path", "target", "obstacle").index(key))
 
 
 def _equal_box(xyz: np.ndarray) -> tuple[np.ndarray, float]:
@@ -282,7 +336,8 @@ def plot_bag(bag_path, out_dir, robot_file, recover: bool = False) -> list[Path]
     written = []
     if data.backbone is not None:
         n_tubes = data.result.n_tubes if data.result is not None else None
-        written.append(plot_backbone(data.backbone, n_tubes, out / "backbone_evolution.png"))
+        written.append(plot_backbone(data.backbone, n_tubes, out / "backbone_evolution.png",
+                                     data.obstacles))
     if data.result is not None:
         written.append(plot_controls(data.result, out / "controls.png"))
         target = tangent_target(data)

@@ -83,8 +83,10 @@ def fmt(value) -> str:
 
 
 def summary_rows(result, status_name: str, execution_time, time_to_result: float,
-                 length_unit: float, run_dir: Path) -> list[tuple[str, str, str]]:
-    """(label, value, note) rows of the summary of a PlanResult message."""
+                 length_unit: float, run_dir: Path,
+                 executed_clearance: float | None = None) -> list[tuple[str, str, str]]:
+    """(label, value, note) rows of the summary of a PlanResult message; with obstacles (a
+    finite min_clearance) also the plan's and the execution's smallest clearance."""
     unit_text = "m" if length_unit == 1.0 else f"{length_unit:g} m"
     tangent = result.tip_tangent_error
     return [
@@ -97,6 +99,10 @@ def summary_rows(result, status_name: str, execution_time, time_to_result: float
         ("tip position error", fmt(result.tip_position_error),
          f"m ({result.tip_position_error * 1e3:.3g} mm)"),
         ("tip tangent error", fmt(tangent), f"rad ({math.degrees(tangent):.3g} deg)"),
+        *([("min clearance", fmt(result.min_clearance),
+            f"m to the obstacles (plan); executed: "
+            f"{'-' if executed_clearance is None else fmt(executed_clearance)} m")]
+          if math.isfinite(result.min_clearance) else []),
         ("iterations", fmt(int(result.iterations)), ""),
         ("solve time", fmt(result.solve_time), "s (IPOPT)"),
         ("request to result", f"{time_to_result:.3g}", "s (wall clock: set-up, solve, checks)"),

@@ -31,6 +31,7 @@ FRAME_ID = "ctcr_base"            # the planner's and simulator's base frame (th
 # [s] to wait after the plan (and its execution) for the recorder to report every message the demo
 # received; the publishers are stopped only then (they take undelivered latched messages with them).
 RECORDING_TIMEOUT = 5.0
+OBSTACLES_TIMEOUT = 30.0         # s: the planner takes a published obstacle set (markers back)
 
 
 class Demo:
@@ -130,6 +131,8 @@ class Demo:
         self._wait_until_ready(args.startup_timeout)
         self.console.say("nodes ready")
 
+        if example.problem.obstacles:
+            self._send_obstacles(example.problem.obstacles)
         request = self._request(example)
         self.console.say(f"planning: sending plan_request {request.request_id!r}")
         t_sent = time.monotonic()
@@ -152,7 +155,10 @@ class Demo:
             time_to_result=time_to_result, length_unit=unit,
             target_position=[float(c) for c in example.problem.target_position],
             ros_domain_id=domain)
-        rows = summary_rows(result, status_name, execution_time, time_to_result, unit, self.run_dir)
+        executed = [s.min_clearance for s in self.endpoints.observed.statuses
+                    if s.state == s.STATE_SUCCEEDED]
+        rows = summary_rows(result, status_name, execution_time, time_to_result, unit, self.run_dir,
+                            executed[-1] if executed else None)
         for line in summary_table(f"summary: {example.name}, PlanResult {result.request_id!r}", rows):
             self.console.print(line)
         if status is None or status.name != "SUCCEEDED":
@@ -190,6 +196,22 @@ class Demo:
 
     # -- request, progress, result --
 
+    def _send_obstacles(self, scene) -> None:
+        """Publish the example's scene on ``obstacles`` (latched) and wait until the planner has
+        taken it (its obstacle markers arrive)."""
+        from std_msgs.msg import Header
+
+        from ctcr_planner.nodes.obstacles import obstacle_message
+
+        self.console.say(f"obstacles: publishing {len(scene)} obstacle(s)")
+        self.endpoints.obstacle_publisher.publish(obstacle_message(scene, Header(frame_id=FRAME_ID)))
+        deadline = time.monotonic() + OBSTACLES_TIMEOUT
+        while self.endpoints.observed.obstacle_markers is None:
+            if time.monotonic() > deadline:
+                raise DemoError(f"the planner did not take the obstacles within "
+                                f"{OBSTACLES_TIMEOUT:g} s (no obstacle_markers)")
+            self.spin(0.05)
+
     def _request(self, example):
         stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")
         request_id = self.endpoints.request_id = f"demo-{example.name}-{stamp}"
@@ -198,8 +220,9 @@ class Demo:
         from ctcr_planner.nodes.plan_messages import request_from_problem
         request = request_from_problem(problem, example.intervals, FRAME_ID)
         request.header.stamp = self.ros.node.get_clock().now().to_msg()
-        if self.args.time_limit:
-            request.time_limit = float(self.args.time_limit)
+        time_limit = self.args.time_limit or example.data.get("time_limit", 0.0)
+        if time_limit:
+            request.time_limit = float(time_limit)
         return request
 
     def _wait_for_result(self, request_id: str, t_sent: float):

@@ -1,6 +1,6 @@
-"""The demo node's endpoints: the plan_request publisher and the subscriptions whose messages the
-demo follows (solver progress, result, trajectory, execution status, the recorder's status),
-counting what arrives on each topic."""
+"""The demo node's endpoints: the plan_request and obstacles publishers and the subscriptions whose
+messages the demo follows (solver progress, result, trajectory, execution status, the recorder's
+status, the planner's obstacle markers), counting what arrives on each topic."""
 
 from __future__ import annotations
 
@@ -18,6 +18,7 @@ class Observed:
     trajectory: object = None
     statuses: list = field(default_factory=list)
     recording: object = None        # the recorder's latest RecordingStatus
+    obstacle_markers: object = None  # the planner's latest obstacle markers (it took the scene)
     counts: dict = field(default_factory=dict)   # topic -> messages received
 
 
@@ -41,8 +42,10 @@ class DemoEndpoints:
     def __init__(self, node):
         from trajectory_msgs.msg import JointTrajectory
 
-        from ctcr_planner.msg import (ExecutionStatus, PlanProgress, PlanRequest, PlanResult,
-                                      RecordingStatus)
+        from visualization_msgs.msg import MarkerArray
+
+        from ctcr_planner.msg import (ExecutionStatus, ObstacleSet, PlanProgress, PlanRequest,
+                                      PlanResult, RecordingStatus)
         from ctcr_planner.nodes.topics import QOS, RECORDING_STATUS_TOPIC
 
         self.observed = obs = Observed()
@@ -50,6 +53,10 @@ class DemoEndpoints:
         recording_status = f"/{RECORDER_NAME}/{RECORDING_STATUS_TOPIC.removeprefix('~/')}"
         self.request_publisher = node.create_publisher(PlanRequest, "plan_request",
                                                        QOS["plan_request"])
+        self.obstacle_publisher = node.create_publisher(ObstacleSet, "obstacles", QOS["obstacles"])
+        self.obstacle_markers = node.create_subscription(
+            MarkerArray, "obstacle_markers", lambda msg: setattr(obs, "obstacle_markers", msg),
+            QOS["obstacle_markers"])
 
         def create(msg_type, topic, callback):
             def counted(msg):

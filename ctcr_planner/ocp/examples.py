@@ -26,6 +26,7 @@ Keys (all optional unless marked)::
     terminal_mode: penalty | constraint # M1 as the paper's penalty (default) or reach mode
     scene: [{type: sphere, center: [..], radius: ..}, ...]   # obstacles (model/scene.py)
     clearance: 0.01                     # from the robot's surface to every obstacle, in length_unit
+    time_limit: 30                      # [s] of the demo's request (planner_node's default: 3 s)
     paper_table: {caption: .., columns: [lambda2, J2, J], rows: [[..], ...]}    # values to compare
     variants: {lambda2: [0, 50, 100, 200]}   # the weights the paper reports (paper-tables verb)
 
