@@ -23,3 +23,4 @@
     terminal_mode: constraint             # constraint (reach within the tolerances) | penalty (M1)
     position_tolerance: 0.001             # [m]
     orientation_tolerance: 0.017453292519943295   # [rad], 1 degree
+    clearance: 0.001                      # [m] from the robot's surface to the obstacles topic's set

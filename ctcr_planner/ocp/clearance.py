@@ -180,19 +180,43 @@ class ClearanceSpec:
     def n_parameters(self) -> int:
         return SLOT_SIZE * self.slots + POSE_SIZE * len(self.fields)
 
-    def rows(self, backbone: dict, parameters):
-        """The clearance row of every backbone point (smooth minimum of the obstacle distances)
-        for the model's backbone expressions and the obstacle parameters."""
-        points = backbone_points(backbone)
+    def point_row(self, p, parameters):
+        """The clearance row of one point p (3): the smooth minimum of its obstacle distances."""
         slots = ca.reshape(parameters[:SLOT_SIZE * self.slots], SLOT_SIZE, self.slots)
         poses = ca.reshape(parameters[SLOT_SIZE * self.slots:], POSE_SIZE, len(self.fields))
-        rows = []
-        for j in range(points.shape[1]):
-            p = points[:, j]
-            distances = ([slot_distance(p, slots[:, i]) for i in range(self.slots)]
-                         + [field.distance(p, poses[:, i]) for i, field in enumerate(self.fields)])
-            rows.append(softmin(ca.vertcat(*distances)))
-        return ca.vertcat(*rows)
+        distances = ([slot_distance(p, slots[:, i]) for i in range(self.slots)]
+                     + [field.distance(p, poses[:, i]) for i, field in enumerate(self.fields)])
+        return softmin(ca.vertcat(*distances))
+
+    def node_functions(self, model, nz: int, n_global: int, obstacles: slice):
+        """Functions of one time node, z = [y; vec(X)] and the global parameters (whose slice
+        ``obstacles`` holds this spec's): rows (z, p) -> the rows of the points (P), jacobian
+        (z, p) -> P x nz and hessian (z, p, mu) -> the Hessian of mu . rows (nz x nz), exact by
+        the chain rule through the points p_j(z): sum_j mu_j (J_j' H_j J_j + sum_a g_ja
+        d2p_ja/dz2), g_j and H_j the row's gradient and Hessian in p (3 x 3), so that the
+        obstacles' distances (the mesh B-splines above all) are differentiated in 3 variables
+        only, not along every direction of z."""
+        n = model.n_tubes
+        z, p_global = ca.SX.sym("z", nz), ca.SX.sym("p_global", n_global)
+        X = ca.reshape(z[2 * n:], model.nx, model.n_nodes)
+        points = backbone_points(model.backbone_expressions(X, z[:2 * n], model.params))
+        count = points.shape[1]
+        p, parameters = ca.SX.sym("p", 3), ca.SX.sym("obstacles", self.n_parameters)
+        row = self.point_row(p, parameters)
+        local = ca.Function("clearance_point", [p, parameters],
+                            [row, ca.gradient(row, p), ca.hessian(row, p)[0]])
+        values, gradients, hessians = local.map(count)(points, p_global[obstacles])
+        jacobian_points = ca.jacobian(ca.vec(points), z)                       # 3P x nz
+        selection = ca.diagcat(*[gradients[:, j].T for j in range(count)])     # P x 3P
+        mu, weights = ca.SX.sym("mu", count), ca.SX.sym("c", 3 * count)
+        curvature = ca.Function("clearance_point_curvature", [z, weights],
+                                [ca.hessian(ca.dot(weights, ca.vec(points)), z)[0]])
+        local_hessians = ca.diagcat(*[mu[j] * hessians[:, 3 * j:3 * j + 3] for j in range(count)])
+        hessian = (ca.mtimes([jacobian_points.T, local_hessians, jacobian_points])
+                   + curvature(z, ca.vec(gradients * ca.repmat(mu.T, 3, 1))))
+        return (ca.Function("clearance_rows", [z, p_global], [values.T]),
+                ca.Function("clearance_jac", [z, p_global], [ca.mtimes(selection, jacobian_points)]),
+                ca.Function("clearance_hess", [z, p_global, mu], [hessian]))
 
     def pack(self, primitives: list, meshes: list) -> np.ndarray:
         """The parameter values for these primitives (at most ``slots``, the rest parked) and

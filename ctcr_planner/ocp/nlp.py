@@ -192,7 +192,13 @@ class TranscribedOcp:
 
         node = self._node_function()
         interval = self._interval_function()
-        self.n_node_rows = node.size1_out(1)
+        # Issue 21: the clearance rows end each node's block; their own Functions (rows, Jacobian,
+        # Hessian by the chain rule through the backbone points, clearance.py).
+        self._clearance = (clearance.node_functions(
+            model, V_.nz, self.parameters.n_global,
+            ParameterLayout._slices(self.parameters.global_sizes)["obstacles"])
+            if clearance is not None else None)
+        self.n_node_rows = sum(size for _, size in self.node_row_sizes())
         offsets = np.cumsum([0] + [size for _, size in self.node_row_sizes()])
         self.rows = {name: slice(int(a), int(b))
                      for (name, _), a, b in zip(self.node_row_sizes(), offsets[:-1], offsets[1:])}
@@ -210,6 +216,8 @@ class TranscribedOcp:
         interval_args = [Z[:, :-1], Z[:, 1:], V, p_global]
 
         f_nodes, g_nodes, *report = node.map(m + 1)(*node_args)
+        if self._clearance is not None:
+            g_nodes = ca.vertcat(g_nodes, self._clearance[0].map(m + 1)(Z, p_global))
         f_intervals, *interval_report = interval.map(m)(*interval_args)
         rate_jacobian = self._rate_jacobian()
         g = ca.vertcat(ca.vec(g_nodes), ca.mtimes(rate_jacobian, w))
@@ -297,8 +305,6 @@ class TranscribedOcp:
             # S_N..S_2, bound >= delta at t_1..t_m (Planner._bounds); exact derivatives by AD.
             dets = model.jacobi_determinant_expressions(X, y, model.params)
             g.append(ca.vec(dets[:, :self.n_stability_rows]))
-        if self.clearance is not None:   # issue 21: bound >= radius + clearance at t_1..t_m
-            g.append(self.clearance.rows(backbone, G["obstacles"]))
         g = ca.vertcat(*g)
         outputs = ca.cse([f, g, M1, J1, J2, tip_r, tip_d3])
         return ca.Function("ocp_node", [z, p_node, node_weight, p_global], outputs)
@@ -361,6 +367,9 @@ class TranscribedOcp:
         node_jac = ca.Function("ocp_node_jac", node.sx_in(),
                                [ca.jacobian(node(*node.sx_in())[1], node.sx_in(0))])
         blocks = ca.horzsplit(node_jac.map(m + 1)(*node_args), L.nz)
+        if self._clearance is not None:
+            rows = ca.horzsplit(self._clearance[1].map(m + 1)(node_args[0], node_args[3]), L.nz)
+            blocks = [ca.vertcat(block, row) for block, row in zip(blocks, rows)]
         node_rows = ca.horzcat(ca.diagcat(*blocks), ca.MX(self.n_node_rows * (m + 1), L.size - L.n_z))
         return ca.vertcat(node_rows, rate_jacobian)
 
@@ -369,7 +378,8 @@ class TranscribedOcp:
         intervals couple z_k and z_{k+1}), block diagonal in v; the rate rows are linear."""
         m, L = self.intervals, self.variables
         nz = L.nz
-        sigma, mu = ca.SX.sym("sigma"), ca.SX.sym("mu", self.n_node_rows)
+        own = node.size1_out(1)   # the node function's rows; then the clearance rows
+        sigma, mu = ca.SX.sym("sigma"), ca.SX.sym("mu", own)
         z = node.sx_in(0)
         f_node, g_node = node(*node.sx_in())[:2]
         node_hess = ca.Function("ocp_node_hess", node.sx_in() + [sigma, mu],
@@ -380,7 +390,11 @@ class TranscribedOcp:
         parts = ca.Function("ocp_interval_hess", interval.sx_in() + [sigma],
                             [H_int[:nz, :nz], H_int[:nz, nz:2 * nz], H_int[nz:2 * nz, nz:2 * nz],
                              H_int[2 * nz:, 2 * nz:]])
-        Hn = ca.horzsplit(node_hess.map(m + 1)(*node_args, lam_f, mu_nodes), nz)
+        Hn = ca.horzsplit(node_hess.map(m + 1)(*node_args, lam_f, mu_nodes[:own, :]), nz)
+        if self._clearance is not None:
+            Hc = ca.horzsplit(self._clearance[2].map(m + 1)(node_args[0], node_args[3],
+                                                            mu_nodes[own:, :]), nz)
+            Hn = [a + b for a, b in zip(Hn, Hc)]
         Haa, Hab, Hbb, Hvv = (ca.horzsplit(H, H.size1())
                               for H in parts.map(m)(*interval_args, lam_f))
         zero = ca.MX(nz, nz)
