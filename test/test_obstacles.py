@@ -68,13 +68,18 @@ def independent_clearance(fine, robot, sphere, controls, per_interval=10):
     return lowest, backbone.tip_position
 
 
-@pytest.fixture(scope="module")
-def sphere_example():
-    example = load_example(find_example("obstacle_sphere"))
+def solved_example(name):
+    """(example, planner, its plan without the scene, its plan with the scene)."""
+    example = load_example(find_example(name))
     planner = Planner(example.robot, intervals=example.intervals)
     free = planner.solve(dataclasses.replace(example.problem, obstacles=Scene()))
     planned = planner.solve(example.problem, time_limit=60)
     return example, planner, free, planned
+
+
+@pytest.fixture(scope="module")
+def sphere_example():
+    return solved_example("obstacle_sphere")
 
 
 @sphere_group
@@ -147,11 +152,7 @@ def test_collision_free_ik_terminals_come_first(sphere_example):
 
 @pytest.fixture(scope="module")
 def vessel_example():
-    example = load_example(find_example("obstacle_vessel"))
-    planner = Planner(example.robot, intervals=example.intervals)
-    free = planner.solve(dataclasses.replace(example.problem, obstacles=Scene()))
-    planned = planner.solve(example.problem, time_limit=60)
-    return example, planner, free, planned
+    return solved_example("obstacle_vessel")
 
 
 @vessel_group

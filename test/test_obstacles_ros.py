@@ -24,9 +24,14 @@ from ctcr_planner.ocp.examples import find_example, load_example
 SOLVE_TIMEOUT = 120.0   # s: the clearance NLP's build and a few solves on a loaded machine
 
 
-def obstacle_graph(ros, **planner):
+def obstacle_graph(ros, scene=None, **planner):
+    """The test graph with an obstacles publisher; ``scene`` is published before the planner and
+    the sim exist (latched: they must still get it)."""
+    publisher = ros.node("scene").create_publisher(ObstacleSet, "obstacles", QOS["obstacles"])
+    if scene is not None:
+        publisher.publish(obstacle_message(scene, Header(frame_id=FRAME)))
     graph = Graph(ros, planner=[Parameter(k, value=v) for k, v in planner.items()])
-    graph.obstacles = graph.user.create_publisher(ObstacleSet, "obstacles", QOS["obstacles"])
+    graph.obstacles = publisher
     graph.user.create_subscription(MarkerArray, "obstacle_markers",
                                    graph.received["obstacle_markers"].append, QOS["obstacle_markers"])
     return graph
@@ -34,8 +39,7 @@ def obstacle_graph(ros, **planner):
 
 def test_the_sphere_example_through_ros_goes_around_and_the_sim_reports_its_clearance(ros):
     example = load_example(find_example("obstacle_sphere"))
-    graph = obstacle_graph(ros, intervals=example.intervals)
-    graph.obstacles.publish(obstacle_message(example.problem.obstacles, Header(frame_id=FRAME)))
+    graph = obstacle_graph(ros, example.problem.obstacles, intervals=example.intervals)
     markers = graph.latest("obstacle_markers").markers
     assert [m.type for m in markers[1:]] == [Marker.SPHERE]
     assert markers[1].scale.x == pytest.approx(2 * example.problem.obstacles.obstacles[0].radius)

@@ -2,7 +2,8 @@
 
 No ROS here. ``load_robot`` reads a robot YAML (SI units), ``KinematicsModel`` builds the
 discretised BVP residual and the forward kinematics (``shared_model``: one per process, robot and
-options), ``FollowTheLeaderCurve`` the reference curve.
+options), ``FollowTheLeaderCurve`` the reference curve; ``primitives``, ``mesh`` and ``scene`` the
+obstacles of a scene with exact distances (issue 21).
 """
 
 from .ftl import FollowTheLeaderCurve

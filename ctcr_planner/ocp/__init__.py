@@ -29,7 +29,10 @@ lengths (given in the file's ``length_unit``) to SI. Modules: ``problem`` (reque
 ``solver`` (IPOPT instances, iteration monitor), ``reach`` (reach mode's starts and fallback),
 ``verification`` (forward kinematics at every node, stability, status), ``result``, ``examples``
 (YAML), ``ik`` (multi-start inverse kinematics of reach mode, ``TerminalMode.CONSTRAINT``;
-``planner.inverse_kinematics(problem)``), ``cli`` (``plan``, ``ik``, ``paper-tables``).
+``planner.inverse_kinematics(problem)``), ``cli`` (``plan``, ``ik``, ``paper-tables``); among
+obstacles (``PlanProblem(obstacles=model.scene.Scene([...]), clearance=1e-3)``, status
+``PlanStatus.COLLISION``) ``clearance`` (the NLP's rows), ``collision`` (the post-solve check) and
+``avoidance`` (selection, refinement, starts).
 """
 
 from .ik import IkSolution, InverseKinematics

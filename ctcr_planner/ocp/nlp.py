@@ -411,9 +411,9 @@ def shared_transcription(model: KinematicsModel, intervals: int, volume_measure:
                          terminal_constraint: bool = False, stability_rows: bool = False,
                          clearance: ClearanceSpec | None = None) -> TranscribedOcp:
     """The process's one :class:`TranscribedOcp` of ``model`` (by identity: take it from
-    ``shared_model``), m = ``intervals``, the J2 measure and the terminal rows, built on first
-    use (and the clearance spec); at most 4 are kept (each holds tens of MB of CasADi Functions), least recently used
-    dropped.
+    ``shared_model``), m = ``intervals``, the J2 measure, the terminal rows and the clearance
+    spec, built on first use; at most 4 are kept (each holds tens of MB of CasADi Functions),
+    least recently used dropped.
 
     A transcription is never modified after construction: the IPOPT instances built on it (one
     set per :class:`~ctcr_planner.ocp.planner.Planner`) only evaluate its Functions, which CasADi
