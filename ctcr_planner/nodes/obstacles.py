@@ -164,16 +164,17 @@ def obstacle_markers(msg: ObstacleSet, scene: Scene) -> MarkerArray:
 
 class ObstacleInput:
     """The latest ``obstacles`` set of a node (subscribed latched), validated in the frame
-    ``frame_id()``; its markers go out latched on ``obstacle_markers`` if ``markers``.
-    ``current()`` is the Scene (empty before any set), or raises InvalidProblem while the latest
-    set is invalid. Thread-safe (the planner's worker reads it)."""
+    ``frame_id()``; if ``markers``, the markers of each valid set go out latched on
+    ``obstacle_markers`` (the publisher appears with the first one: a graph without obstacles,
+    and its bags, have no such topic). ``current()`` is the Scene (empty before any set), or
+    raises InvalidProblem while the latest set is invalid. Thread-safe (the planner's worker
+    reads it)."""
 
     def __init__(self, node, frame_id, markers: bool = False):
         self._node, self._frame_id = node, frame_id
         self._lock = threading.Lock()
         self._scene, self._error = Scene(), None
-        self._markers = (node.create_publisher(MarkerArray, "obstacle_markers",
-                                               QOS["obstacle_markers"]) if markers else None)
+        self._markers, self._publish_markers = None, markers
         node.create_subscription(ObstacleSet, "obstacles", self._on_obstacles, QOS["obstacles"])
 
     def _on_obstacles(self, msg: ObstacleSet) -> None:
@@ -186,7 +187,10 @@ class ObstacleInput:
             self._scene, self._error = scene, error
         if error is None:
             self._node.get_logger().info(f"obstacle set of {len(scene)} obstacle(s)")
-            if self._markers is not None:
+            if self._publish_markers:
+                if self._markers is None:
+                    self._markers = self._node.create_publisher(MarkerArray, "obstacle_markers",
+                                                                QOS["obstacle_markers"])
                 self._markers.publish(obstacle_markers(msg, scene))
 
     def current(self) -> Scene:
