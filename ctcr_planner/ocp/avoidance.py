@@ -44,12 +44,12 @@ from .clearance import SLOT_TIERS, ClearanceSpec, mesh_field, point_arclengths, 
 from .collision import backbone_clearance
 from .result import PlanResult, PlanStatus, SolverState
 
-SELECTION_MARGIN = 0.02    # [m] beyond clearance + radius: obstacles this near the guess are rows
+SELECTION_MARGIN = 0.02         # [m] beyond clearance + radius: obstacles this near the guess are rows
 CLEARANCE_RETRIES = 3
 INFLATION = 1.5
-REFINE_WINDOW = 2          # samples either side of a violation's arclength
-ITERATION_LIMIT = 150     # per solve in reach mode (reach.REACH_ITERATION_LIMIT without obstacles)
-ROW_MARGIN = 0.5          # the rows start at clearance (1 + ROW_MARGIN): the check asks half of it
+REFINE_WINDOW = 2               # samples either side of a violation's arclength
+ITERATION_LIMIT = 150           # per solve in reach mode (reach.REACH_ITERATION_LIMIT without obstacles)
+ROW_MARGIN = 0.5                # the rows start at clearance (1 + ROW_MARGIN); the check asks half of it
 RETRACTIONS = (1.0, 0.7, 0.4)   # length share at the midpoint of the candidate starts (1: straight)
 
 
@@ -69,7 +69,9 @@ class ObstacleRows:
 
 
 def _rows(scene, ranked, extra) -> ObstacleRows:
-    """ObstacleRows of the scene obstacles ``ranked`` (indices, nearest first)."""
+    """ObstacleRows of the scene obstacles ``ranked`` (indices, nearest first): every mesh, and
+    the primitives in the smallest slot tier that holds them (the nearest SLOT_TIERS[-1] if more;
+    the check sees the others)."""
     meshes = [i for i in ranked if isinstance(scene.obstacles[i], TriangleMesh)]
     primitives = [i for i in ranked if i not in meshes][:SLOT_TIERS[-1]]
     tier = next(t for t in SLOT_TIERS if t >= len(primitives))

@@ -11,7 +11,7 @@ by min_i d_i; tau = SOFTMIN_TEMPERATURE), which is <= min_i d_i (the rows are co
 most tau ln(number of obstacles at about the same distance)), so the row count does not grow with
 the scene. The obstacles are:
 
-* SLOTS primitives, each an NLP parameter of SLOT_SIZE numbers (:func:`slot_parameters`): one
+* ``slots`` primitives (a tier of SLOT_TIERS), each an NLP parameter of SLOT_SIZE numbers (:func:`slot_parameters`): one
   exact distance covers spheres, capsules, boxes and cylinders, the extrusion along local z of a
   rectangle (half sizes e_x, e_y) dilated by a disk (radius r_c), cut at |z| <= e_z and dilated by
   a ball (radius rho): a box is (e, 0, 0), a cylinder (0, 0, h/2, r, 0), a sphere (0, 0, 0, 0, r),
@@ -24,8 +24,10 @@ the scene. The obstacles are:
   the grid's box plus the spline at the nearest box point, > MESH_MARGIN - 2 spacings there, so
   the rows are inactive for a clearance + radius below ``problem.MAX_MESH_CLEARANCE``.
 
-The slots of a request are the obstacles nearest the motion (:func:`select_obstacles`, the
-scene's spatial index); the planner's post-solve check (``collision.py``) covers all of them.
+The rows' derivatives are their own block of each node (:meth:`ClearanceSpec.node_functions`,
+the chain rule through the points). The slots of a request are the obstacles nearest the motion
+(``avoidance.select``, the scene's spatial index), its bounds radius + clearance and more
+(``avoidance``); the planner's post-solve check (``collision.py``) covers every obstacle.
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ from ctcr_planner.model.primitives import Box, Capsule, Cylinder, Sphere
 
 SLOT_SIZE = 17                 # center (3), rotation columns (9), e_x e_y e_z, r_c, rho
 SLOT_TIERS = (1, 4, 16)        # slot counts of the built NLPs (a request takes the smallest >= need)
-SUBPOINTS = 3
+SUBPOINTS = 3                  # Hermite points between two backbone samples
 SOFTMIN_TEMPERATURE = 2e-4     # [m] tau of the smooth minimum over obstacles
 SMOOTHING = 1e-5               # [m] inside the square roots of the distance
 PARKED = 1e3                   # [m] where unused slots sit
@@ -120,6 +122,7 @@ class MeshField:
         for axis, nodes in enumerate(axes):
             spline = make_interp_spline(nodes, coefficients, k=3, axis=axis)
             coefficients, knots = spline.c, knots + [spline.t]
+        # ca.Function.bspline takes the coefficients with the last axis running fastest
         spline = ca.Function.bspline(f"sdf_{self.shape_key}", [list(k) for k in knots],
                                      np.ravel(coefficients, order="C").tolist(), [3, 3, 3], 1, {})
         x = ca.MX.sym("x", 3)
