@@ -20,7 +20,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from ctcr_planner.__main__ import main as cli
 from ctcr_planner.bag.cli import default_robot_file
-from ctcr_planner.bag.plots import load_plan, tangent_target, tip_tangent_angles
+from ctcr_planner.bag.plots import load_plan, plan_margins, tangent_target, tip_tangent_angles
 from ctcr_planner.bag.reader import Bag
 from ctcr_planner.bag.recorder import BagRecorder
 from ctcr_planner.bag.replay import BagReplayer
@@ -51,10 +51,12 @@ TYPES = {"/plan_request": "ctcr_planner/msg/PlanRequest",
 
 
 def tangent_request() -> PlanRequest:
-    """Paper 6.1's target with a tip tangent target (tangent form (11) of M1)."""
+    """Paper 6.1's target with a tip tangent target in the tangent form (11) of M1 (penalty mode:
+    the tip ends within 2 cm, SUCCEEDED; as a reach constraint this tangent is 1.3 deg out of reach)."""
     request = PlanRequest(request_id="cycle", orientation_mode=PlanRequest.ORIENTATION_TANGENT,
                           lambda0=400.0, lambda2=50.0, lambda3=5.0, lambda_orientation=0.1,
                           intervals=5, length_unit=0.1, position_tolerance=0.02,
+                          terminal_mode=PlanRequest.TERMINAL_PENALTY,
                           initial_controls=PAPER_INITIAL_CONTROLS, time_limit=60.0)
     request.header.frame_id = "ctcr_base"
     request.target_position.x, request.target_position.z = -0.04, 0.10
@@ -80,7 +82,7 @@ class RawListener:
 def record_cycle(ros, bag_dir):
     """Run one request through planner and sim while recording; the listener and the result."""
     recorder = BagRecorder(ros.node("recorder"), bag_dir, discovery_period=0.05,
-                           exclude=["^/rosout$", "^/parameter_events$"])
+                           exclude=["^/rosout$", "^/parameter_events$", "^/diagnostics$"])
     user = ros.node("user")
     listener = RawListener(user, EVENTS + STREAMS)
     ros.add(PlannerNode(context=ros.context, parameter_overrides=PLANNER_PARAMS))
@@ -93,8 +95,7 @@ def record_cycle(ros, bag_dir):
     results = listener.received["/plan_result"]
     assert ros.spin_until(lambda: results, SOLVE_TIMEOUT), "no plan_result"
     result = deserialize_message(results[0], PlanResult)
-    assert result.status in (PlanResult.STATUS_SUCCEEDED, PlanResult.STATUS_UNREACHABLE), \
-        result.message
+    assert result.status == PlanResult.STATUS_SUCCEEDED, result.message
     statuses = listener.received["/execution_status"]
     assert ros.spin_until(lambda: deserialize_message(statuses[-1], ExecutionStatus).state
                           == ExecutionStatus.STATE_SUCCEEDED, 10.0)
@@ -213,12 +214,28 @@ def test_tangent_angle_of_the_figure_ends_at_the_planners_tip_tangent_error(cycl
     assert angles[0] > angles[-1] + 0.1   # the plan turns the tip towards the target
 
 
+def test_the_margins_the_sim_reported_follow_the_plans_margins(cycle):
+    """The execution_status of the executed plan carries the simulator's stability margin at its
+    progress t; the margin figure's continuation of the planned controls agrees with it."""
+    bag, _, result = cycle
+    data = load_plan(Bag(bag))
+    margins = plan_margins(data.result, default_robot_file())
+    executed = [s for s in data.executed if s.state == ExecutionStatus.STATE_EXECUTING]
+    assert len(executed) >= 3 and result.stability_margin > 0
+    for status in executed:
+        expected = np.interp(status.progress, margins.step_t, margins.steps,
+                             left=margins.nodes[0])
+        assert status.stability_margin == pytest.approx(expected, abs=0.01), status.progress
+    assert min(margins.nodes) == pytest.approx(result.stability_margin, abs=0.01)
+
+
 def test_plot_verb_writes_the_papers_figures_from_the_cycle_bag(cycle, tmp_path, capsys):
     import matplotlib.image
 
     bag, _, _ = cycle
     assert cli(["plot", str(bag), "-o", str(tmp_path)]) == 0
-    names = {"backbone_evolution.png", "controls.png", "tip_tangent_angle.png"}
+    names = {"backbone_evolution.png", "controls.png", "tip_tangent_angle.png",
+             "stability_margin.png"}
     assert {p.name for p in tmp_path.glob("*.png")} == names
     assert set(capsys.readouterr().out.split()) == {str(tmp_path / n) for n in names}
     for name in names:

@@ -9,6 +9,7 @@ import subprocess
 import time
 
 import pytest
+from mcap.exceptions import EndOfFile
 from mcap.reader import NonSeekingReader
 from mcap.writer import CompressionType, Writer
 from mcap_ros2.decoder import DecoderFactory
@@ -22,14 +23,6 @@ from ctcr_planner.ros2_run import PACKAGE, ros2_run_executable
 TOPIC = "/bag_process_test"
 PAYLOAD = 900            # bytes per message: several messages per 4 KiB chunk
 CHUNK_SIZE = 4096
-
-
-@pytest.fixture
-def ros_localhost(request, monkeypatch, process_env):
-    """The ``ros`` harness, but discoverable by the child processes of ``process_env``."""
-    for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID"):
-        monkeypatch.setenv(key, process_env[key])
-    return request.getfixturevalue("ros")
 
 
 def start_recorder(bag, env, log_path, topics=(TOPIC,), **params):
@@ -85,7 +78,7 @@ def test_sigkill_loses_at_most_the_open_chunk(ros_localhost, process_env, tmp_pa
     with open(file, "rb") as stream:
         reader = NonSeekingReader(stream, decoder_factories=[DecoderFactory()])
         decoded = []
-        with pytest.raises(Exception):   # the damaged tail ends the stream
+        with pytest.raises(EndOfFile):   # no footer: the writer writes whole records
             for _, _, _, msg in reader.iter_decoded_messages(log_time_order=False):
                 decoded.append(int(msg.data[:6]))
     assert decoded == numbers

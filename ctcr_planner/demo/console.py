@@ -99,6 +99,8 @@ def summary_rows(result, status_name: str, execution_time, time_to_result: float
         ("tip position error", fmt(result.tip_position_error),
          f"m ({result.tip_position_error * 1e3:.3g} mm)"),
         ("tip tangent error", fmt(tangent), f"rad ({math.degrees(tangent):.3g} deg)"),
+        ("stability margin", fmt(result.stability_margin),
+         "lowest min det G of the plan (1 uncoupled, 0 fold)"),
         *([("min clearance", fmt(result.min_clearance),
             f"m to the obstacles (plan); executed: "
             f"{'-' if executed_clearance is None else fmt(executed_clearance)} m")]

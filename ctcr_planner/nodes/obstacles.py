@@ -175,7 +175,8 @@ class ObstacleInput:
         self._lock = threading.Lock()
         self._scene, self._error = Scene(), None
         self._markers, self._publish_markers = None, markers
-        node.create_subscription(ObstacleSet, "obstacles", self._on_obstacles, QOS["obstacles"])
+        self._subscription = node.create_subscription(ObstacleSet, "obstacles", self._on_obstacles,
+                                                      QOS["obstacles"])
 
     def _on_obstacles(self, msg: ObstacleSet) -> None:
         try:
@@ -192,6 +193,13 @@ class ObstacleInput:
                     self._markers = self._node.create_publisher(MarkerArray, "obstacle_markers",
                                                                 QOS["obstacle_markers"])
                 self._markers.publish(obstacle_markers(msg, scene))
+
+    def destroy(self) -> None:
+        """Remove the subscription and the marker publisher (a managed node's cleanup)."""
+        self._node.destroy_subscription(self._subscription)
+        if self._markers is not None:
+            self._node.destroy_publisher(self._markers)
+            self._markers = None
 
     def current(self) -> Scene:
         with self._lock:
