@@ -35,3 +35,6 @@ float64 lowest_stability_margin
 uint32 snap_count
 # The largest tip displacement of those snaps [m]; 0 without snaps.
 float64 snap_tip_jump
+# Smallest clearance [m] between the robot's surface and the latest `obstacles` set since this
+# trajectory started (inf without obstacles).
+float64 min_clearance

@@ -71,6 +71,7 @@ from .common import (array_parameter, check_choice, declare_parameters, resolve_
 from .deferred_service import DeferredService, PendingCall
 from .diagnostics import Diagnostics, PlannerDiagnostics
 from .plan_action import Caller, PlanActionServer, ServiceCaller
+from .obstacles import ObstacleInput
 from .plan_messages import position_array, problem_from_request
 from .planner_parameters import (PARAMETERS, TERMINAL_MODES, check_request_fields, path_request,
                                  request_from_parameters)
@@ -86,6 +87,8 @@ INTERFACES = (
     ("subscribes", "target_path", "nav_msgs/Path"),
     ("subscribes", "plan_request", "ctcr_planner/PlanRequest"),
     ("subscribes", "joint_states", "sensor_msgs/JointState (initial condition)"),
+    ("subscribes", "obstacles", "ctcr_planner/ObstacleSet (transient_local; the scene)"),
+    ("publishes", "obstacle_markers", "visualization_msgs/MarkerArray (transient_local)"),
     ("publishes", "planned_trajectory", "trajectory_msgs/JointTrajectory (transient_local)"),
     ("publishes", "planned_backbone", "visualization_msgs/MarkerArray (transient_local)"),
     ("publishes", "plan_result", "ctcr_planner/PlanResult (transient_local)"),
@@ -138,6 +141,7 @@ class PlannerBase(PlanQueue):
         service = DeferredService(self, ComputePlan, COMPUTE_PLAN_SERVICE, self._on_compute_plan,
                                   QOS["compute_plan"]).service
         action = PlanActionServer(self, self._submit_goal, self._cancel_goal, lambda: self._refusal)
+        self.obstacles = ObstacleInput(self, lambda: self._parameter("frame_id"), markers=True)
         self.diagnostics = PlannerDiagnostics()
         diagnostics = Diagnostics(self, "planner", self.robot.name,
                                   lambda: self.diagnostics.status(self._refusal))
@@ -145,7 +149,8 @@ class PlannerBase(PlanQueue):
             *(partial(self.destroy_publisher, p) for p in (
                 self._result_pub, self._progress_pub, self._trajectory_pub, self._marker_pub)),
             *(partial(self.destroy_subscription, s) for s in subscriptions),
-            partial(self.destroy_service, service), action.destroy, diagnostics.destroy]
+            partial(self.destroy_service, service), action.destroy, diagnostics.destroy,
+            self.obstacles.destroy]
         if not prebuild_in_worker:
             self._prebuild()
         self._start_worker(prebuild_in_worker)
@@ -324,7 +329,8 @@ class PlannerBase(PlanQueue):
             length_unit=self._parameter("length_unit"),
             terminal_mode=TERMINAL_MODES[self._parameter("terminal_mode")],
             orientation_tolerance=self._parameter("orientation_tolerance"),
-            distance_smoothing=self._parameter("distance_smoothing"))
+            distance_smoothing=self._parameter("distance_smoothing"),
+            obstacles=self.obstacles.current(), clearance=self._parameter("clearance"))
         intervals = int(request.intervals) or self._parameter("intervals")
         problem = validate_problem(problem, self.robot, intervals)
         time_limit = request.time_limit or self._parameter("time_limit")

@@ -75,12 +75,14 @@ PARAMETERS = (
     ParamSpec("orientation_tolerance", float(np.radians(1.0)),
               "tip tangent/orientation angle [rad] allowed at t = 1 by the reach constraint",
               (1e-6, 3.14)),
+    ParamSpec("clearance", 0.001, "clearance [m] of the robot's surface from the obstacles of the "
+              "latest obstacles set (issue 21)", (0.0, 0.1)),
 )
 
 # PlanRequest fields that stand for the parameter of the same name (0: the parameter's value):
 # a request's non-zero value must be in the parameter's range (PARAMETERS: one source of ranges).
 PARAMETER_FIELDS = ("intervals", "time_limit", "length_unit", "position_tolerance",
-                    "orientation_tolerance", "distance_smoothing")
+                    "orientation_tolerance", "distance_smoothing", "clearance")
 
 
 def check_request_fields(request: PlanRequest, frame: str) -> None:

@@ -23,6 +23,9 @@ Publishes ``joint_states`` at ``rate_hz``; ``tip_pose``, ``backbone`` markers an
 ``execution_status`` at ``visualization_rate_hz``; the status also on every change (EXECUTING,
 REJECTED, ABORTED when replaced; at the end SUCCEEDED only if every joint is within
 REACHED_TOLERANCE of the last point, else ABORTED with the deviation and its cause, e.g. a clamp).
+Every status carries ``min_clearance``: the smallest clearance between the robot's surface and
+the latest ``obstacles`` set over the trajectory's followed states and its end (issue 21;
+``ocp.collision.backbone_clearance``).
 """
 
 from __future__ import annotations
@@ -44,11 +47,14 @@ from ctcr_planner.model.continuation import Snap, follow
 from ctcr_planner.model.joints import (clamp_joints, controls_to_joints, joint_names,
                                        joints_to_controls)
 from ctcr_planner.msg import ExecutionStatus
+from ctcr_planner.ocp import InvalidProblem
+from ctcr_planner.ocp.collision import backbone_clearance
 
 from .common import (DEFAULT_ROBOT_FILE, ParamSpec, declare_parameters, resolve_robot_file,
                      run_node, usage_text)
 from .diagnostics import Diagnostics, SimDiagnostics
 from .markers import robot_markers
+from .obstacles import ObstacleInput
 from .topics import EXECUTED_TRAJECTORY_QOS, QOS
 from .trajectory_input import TrajectoryRejected, parse_trajectory
 
@@ -79,6 +85,7 @@ INTERFACES = (
     ("publishes", "joint_states", "sensor_msgs/JointState"),
     ("publishes", "tip_pose", "geometry_msgs/PoseStamped"),
     ("publishes", "backbone", "visualization_msgs/MarkerArray"),
+    ("subscribes", "obstacles", "ctcr_planner/ObstacleSet (transient_local; for min_clearance)"),
     ("publishes", "execution_status", "ctcr_planner/ExecutionStatus (transient_local)"),
     ("publishes", "/diagnostics", "diagnostic_msgs/DiagnosticArray (1 Hz)"),
 )
@@ -126,8 +133,9 @@ class VelocityProfile:
 @dataclass
 class Execution:
     """A trajectory being executed: its profile, stamp, sim time elapsed, clamped joints, the tip
-    jumps [m] of the snaps during it, and the lowest stability margin of the equilibria followed
-    (every continuation step; inf before the first)."""
+    jumps [m] of the snaps during it, the lowest stability margin of the equilibria followed
+    (every continuation step; inf before the first), and its smallest clearance to the obstacles
+    so far [m]."""
 
     profile: VelocityProfile
     stamp: Time
@@ -136,6 +144,7 @@ class Execution:
     clamped: set = field(default_factory=set)
     snap_jumps: list = field(default_factory=list)
     lowest_margin: float = math.inf
+    min_clearance: float = math.inf
 
     @property
     def progress(self) -> float:
@@ -166,6 +175,7 @@ class SimNode(Node):
         self.velocities = np.zeros(2 * self.n_tubes)
         self.execution: Execution | None = None
         self._backbone = None   # the equilibrium followed to the joint state (continuation)
+        self.obstacles = ObstacleInput(self, lambda: self.frame_id)
         self._follow(None)
 
         self._joint_pub = self.create_publisher(JointState, "joint_states", QOS["joint_states"])
@@ -292,7 +302,8 @@ class SimNode(Node):
         self._follow(execution)
         status = ExecutionStatus(header=self._header(), state=state, message=message,
                                  stability_margin=(float("nan") if self._backbone is None
-                                                   else self._backbone.stability_margin))
+                                                   else self._backbone.stability_margin),
+                                 min_clearance=float("inf"))
         if execution is not None:
             status.trajectory_stamp = execution.stamp
             status.progress = execution.progress
@@ -302,6 +313,7 @@ class SimNode(Node):
             status.snap_tip_jump = max(execution.snap_jumps, default=0.0)
             lowest = min(execution.lowest_margin, status.stability_margin)
             status.lowest_stability_margin = lowest if math.isfinite(lowest) else float("nan")
+            status.min_clearance = execution.min_clearance
         elif stamp is not None:
             status.trajectory_stamp = stamp
         self._status_pub.publish(status)
@@ -337,6 +349,7 @@ class SimNode(Node):
         try:
             if self._backbone is None:
                 self._backbone = self.model.solve(y)
+                self._track_clearance(execution)
                 return
             followed = follow(self.model, self._backbone, y)
         except KinematicsError as exc:
@@ -348,6 +361,17 @@ class SimNode(Node):
             execution.lowest_margin = min(execution.lowest_margin, followed.lowest_margin)
         for snap in followed.snaps:
             self._report_snap(snap, execution)
+        self._track_clearance(execution)
+
+    def _track_clearance(self, execution: Execution | None) -> None:
+        """During an execution, the followed backbone's clearance to the latest obstacle set."""
+        try:
+            scene = self.obstacles.current()
+        except InvalidProblem:   # planner_node reports the invalid set
+            return
+        if execution is not None and len(scene):
+            execution.min_clearance = min(execution.min_clearance, backbone_clearance(
+                self.robot, scene, self._backbone).value)
 
     def _report_snap(self, snap: Snap, execution: Execution | None) -> None:
         when = "" if execution is None else f" at t = {execution.elapsed:.3f} s"

@@ -37,6 +37,8 @@ QOS = {
     "execution_status": _profile(10, latched=True),
     "recording_status": _profile(1, latched=True),
     "diagnostics": _profile(10),   # /diagnostics, as diagnostic_updater publishes it
+    "obstacles": _profile(1, latched=True),          # the latest scene (issue 21)
+    "obstacle_markers": _profile(1, latched=True),
 }
 
 # recorder_node's RecordingStatus, private to the node: /recorder/status under its default name.

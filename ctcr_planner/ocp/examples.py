@@ -26,6 +26,10 @@ Keys (all optional unless marked)::
     position_tolerance: 0.01            # for UNREACHABLE, in length_unit
     stability_guard: true               # the elastic-stability guard of issue 16 (default on)
     stability_margin: 0.05              # its delta (dimensionless, default 0.05)
+    terminal_mode: penalty | constraint # M1 as the paper's penalty (default) or reach mode
+    scene: [{type: sphere, center: [..], radius: ..}, ...]   # obstacles (model/scene.py)
+    clearance: 0.01                     # from the robot's surface to every obstacle, in length_unit
+    time_limit: 30                      # [s] of the demo's request (planner_node's default: 3 s)
     paper_table: {caption: .., columns: [lambda2, J2, J], rows: [[..], ...]}    # values to compare
     variants: {lambda2: [0, 50, 100, 200]}   # the weights the paper reports (paper-tables verb)
 
@@ -46,9 +50,10 @@ import yaml
 
 from ctcr_planner.config import examples_dir
 from ctcr_planner.model import KinematicsError, KinematicsModel, Robot, load_robot, shared_model
+from ctcr_planner.model.scene import scene_from_config
 
-from .problem import (DEFAULT_STABILITY_MARGIN, InvalidProblem, OrientationMode, PlanProblem,
-                      VolumeMeasure, Weights)
+from .problem import (DEFAULT_CLEARANCE, DEFAULT_STABILITY_MARGIN, InvalidProblem,
+                      OrientationMode, PlanProblem, TerminalMode, VolumeMeasure, Weights)
 
 EXAMPLES_DIR = examples_dir()   # the shipped examples (installed share/ctcr_planner/config/examples)
 WEIGHT_KEYS = {"lambda0": "lambda0", "lambda1": "lambda1", "lambda2": "lambda2",
@@ -138,6 +143,10 @@ def load_example(path, overrides=(), model: KinematicsModel | None = None) -> Ex
     unknown = set(weights) - set(WEIGHT_KEYS)
     if unknown:
         raise InvalidProblem(f"{path.name}: unknown weights {sorted(unknown)}; use {sorted(WEIGHT_KEYS)}")
+    try:
+        scene = scene_from_config(data.get("scene"), unit, path.parent)
+    except ValueError as exc:
+        raise InvalidProblem(f"{path.name}: {exc}") from exc
     problem = PlanProblem(
         initial_controls=initial,
         target_position=target,
@@ -156,6 +165,9 @@ def load_example(path, overrides=(), model: KinematicsModel | None = None) -> Ex
         position_tolerance=float(data.get("position_tolerance", 1e-3 / unit)) * unit,
         stability_guard=bool(data.get("stability_guard", True)),
         stability_margin=float(data.get("stability_margin", DEFAULT_STABILITY_MARGIN)),
+        terminal_mode=TerminalMode[str(data.get("terminal_mode", "penalty")).upper()],
+        obstacles=scene,
+        clearance=float(data.get("clearance", DEFAULT_CLEARANCE / unit)) * unit,
         request_id=path.stem)
     return Example(path.stem, robot, int(data.get("intervals", 10)), problem, data)
 

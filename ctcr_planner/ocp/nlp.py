@@ -48,6 +48,7 @@ import numpy as np
 from ctcr_planner.model import FollowTheLeaderCurve, KinematicsModel
 
 from . import objectives as obj
+from .clearance import ClearanceSpec, point_count
 from .grid import trapezoid_weights
 from .problem import VolumeMeasure
 
@@ -77,9 +78,11 @@ class ParameterLayout:
     }
     NODE = {"path_position": 3, "path_tangent": 3}   # r_path(t_k), n_path(t_k) (zero: no term)
 
-    def __init__(self, intervals: int, n_tubes: int):
+    def __init__(self, intervals: int, n_tubes: int, n_obstacle_parameters: int = 0):
         self.nodes = intervals + 1
         self.global_sizes = {**self.GLOBAL, "reference_controls": 2 * n_tubes}   # y_FTL of (13)
+        if n_obstacle_parameters:   # the obstacles of the clearance rows (clearance.py)
+            self.global_sizes["obstacles"] = n_obstacle_parameters
         self.n_global = sum(self.global_sizes.values())
         self.n_node = sum(self.NODE.values())
         self.size = self.n_global + self.n_node * self.nodes
@@ -163,7 +166,9 @@ class TranscribedOcp:
     with ``terminal_constraint`` its node blocks also have the reach rows of CONSTRAINT mode
     (``node_row_sizes``; a separate NLP, so that penalty-mode solves are those without the rows);
     with ``stability_rows`` (N >= 2) they also have the margin rows det G(s_j) of issue 16 at the
-    samples of the segments with >= 2 tubes (``n_stability_rows``; again a separate NLP).
+    samples of the segments with >= 2 tubes (``n_stability_rows``; again a separate NLP); with
+    ``clearance`` (a ClearanceSpec) they also have one obstacle-clearance row per backbone point
+    (issue 21, ``clearance.py``; the obstacles are parameters, one NLP per spec).
 
     Attributes: ``nlp`` (dict x, p, f, g), ``derivatives`` (dict of nlpsol options grad_f, jac_g,
     hess_lag), ``variables``, ``parameters``, ``rows`` (slices of g per node block and for the
@@ -172,20 +177,28 @@ class TranscribedOcp:
     """
 
     def __init__(self, model: KinematicsModel, intervals: int, volume_measure: VolumeMeasure,
-                 terminal_constraint: bool = False, stability_rows: bool = False):
+                 terminal_constraint: bool = False, stability_rows: bool = False,
+                 clearance: ClearanceSpec | None = None):
         self.model = model
+        self.clearance = clearance
         self.intervals = m = intervals
         self.volume_measure = VolumeMeasure(volume_measure)
         self.terminal_constraint = bool(terminal_constraint)
         self.stability_rows = bool(stability_rows) and model.n_tubes >= 2
         n = model.n_tubes
         self.variables = V_ = VariableLayout(2 * n, model.nx, model.n_nodes, m)
-        self.parameters = ParameterLayout(m, n)
+        self.parameters = ParameterLayout(m, n, clearance.n_parameters if clearance else 0)
         self.max_tube_lengths = model.robot.length_bounds()[1][n:]
 
         node = self._node_function()
         interval = self._interval_function()
-        self.n_node_rows = node.size1_out(1)
+        # Issue 21: the clearance rows end each node's block; their own Functions (rows, Jacobian,
+        # Hessian by the chain rule through the backbone points, clearance.py).
+        self._clearance = (clearance.node_functions(
+            model, V_.nz, self.parameters.n_global,
+            ParameterLayout._slices(self.parameters.global_sizes)["obstacles"])
+            if clearance is not None else None)
+        self.n_node_rows = sum(size for _, size in self.node_row_sizes())
         offsets = np.cumsum([0] + [size for _, size in self.node_row_sizes()])
         self.rows = {name: slice(int(a), int(b))
                      for (name, _), a, b in zip(self.node_row_sizes(), offsets[:-1], offsets[1:])}
@@ -203,6 +216,8 @@ class TranscribedOcp:
         interval_args = [Z[:, :-1], Z[:, 1:], V, p_global]
 
         f_nodes, g_nodes, *report = node.map(m + 1)(*node_args)
+        if self._clearance is not None:
+            g_nodes = ca.vertcat(g_nodes, self._clearance[0].map(m + 1)(Z, p_global))
         f_intervals, *interval_report = interval.map(m)(*interval_args)
         rate_jacobian = self._rate_jacobian()
         g = ca.vertcat(ca.vec(g_nodes), ca.mtimes(rate_jacobian, w))
@@ -239,6 +254,8 @@ class TranscribedOcp:
             rows += [("terminal_position", 1), ("terminal_tangent", 1), ("terminal_quaternion", 1)]
         if self.stability_rows:
             rows += [("stability", self.n_stability_rows)]
+        if self.clearance is not None:
+            rows += [("clearance", point_count(model.n_samples))]
         return rows
 
     @property
@@ -350,6 +367,9 @@ class TranscribedOcp:
         node_jac = ca.Function("ocp_node_jac", node.sx_in(),
                                [ca.jacobian(node(*node.sx_in())[1], node.sx_in(0))])
         blocks = ca.horzsplit(node_jac.map(m + 1)(*node_args), L.nz)
+        if self._clearance is not None:
+            rows = ca.horzsplit(self._clearance[1].map(m + 1)(node_args[0], node_args[3]), L.nz)
+            blocks = [ca.vertcat(block, row) for block, row in zip(blocks, rows)]
         node_rows = ca.horzcat(ca.diagcat(*blocks), ca.MX(self.n_node_rows * (m + 1), L.size - L.n_z))
         return ca.vertcat(node_rows, rate_jacobian)
 
@@ -358,7 +378,8 @@ class TranscribedOcp:
         intervals couple z_k and z_{k+1}), block diagonal in v; the rate rows are linear."""
         m, L = self.intervals, self.variables
         nz = L.nz
-        sigma, mu = ca.SX.sym("sigma"), ca.SX.sym("mu", self.n_node_rows)
+        own = node.size1_out(1)   # the node function's rows; then the clearance rows
+        sigma, mu = ca.SX.sym("sigma"), ca.SX.sym("mu", own)
         z = node.sx_in(0)
         f_node, g_node = node(*node.sx_in())[:2]
         node_hess = ca.Function("ocp_node_hess", node.sx_in() + [sigma, mu],
@@ -369,7 +390,11 @@ class TranscribedOcp:
         parts = ca.Function("ocp_interval_hess", interval.sx_in() + [sigma],
                             [H_int[:nz, :nz], H_int[:nz, nz:2 * nz], H_int[nz:2 * nz, nz:2 * nz],
                              H_int[2 * nz:, 2 * nz:]])
-        Hn = ca.horzsplit(node_hess.map(m + 1)(*node_args, lam_f, mu_nodes), nz)
+        Hn = ca.horzsplit(node_hess.map(m + 1)(*node_args, lam_f, mu_nodes[:own, :]), nz)
+        if self._clearance is not None:
+            Hc = ca.horzsplit(self._clearance[2].map(m + 1)(node_args[0], node_args[3],
+                                                            mu_nodes[own:, :]), nz)
+            Hn = [a + b for a, b in zip(Hn, Hc)]
         Haa, Hab, Hbb, Hvv = (ca.horzsplit(H, H.size1())
                               for H in parts.map(m)(*interval_args, lam_f))
         zero = ca.MX(nz, nz)
@@ -383,23 +408,25 @@ class TranscribedOcp:
 
 
 def shared_transcription(model: KinematicsModel, intervals: int, volume_measure: VolumeMeasure,
-                         terminal_constraint: bool = False,
-                         stability_rows: bool = False) -> TranscribedOcp:
+                         terminal_constraint: bool = False, stability_rows: bool = False,
+                         clearance: ClearanceSpec | None = None) -> TranscribedOcp:
     """The process's one :class:`TranscribedOcp` of ``model`` (by identity: take it from
-    ``shared_model``), m = ``intervals``, the J2 measure and the terminal rows, built on first
-    use; at most 4 are kept (each holds tens of MB of CasADi Functions), least recently used
-    dropped.
+    ``shared_model``), m = ``intervals``, the J2 measure, the terminal rows and the clearance
+    spec, built on first use; at most 4 are kept (each holds tens of MB of CasADi Functions),
+    least recently used dropped.
 
     A transcription is never modified after construction: the IPOPT instances built on it (one
     set per :class:`~ctcr_planner.ocp.planner.Planner`) only evaluate its Functions, which CasADi
     allows from several threads at once (see ``shared_model``).
     """
     return _cached_transcription(model, int(intervals), VolumeMeasure(volume_measure),
-                                 bool(terminal_constraint), bool(stability_rows))
+                                 bool(terminal_constraint), bool(stability_rows), clearance)
 
 
 @functools.lru_cache(maxsize=4)
 def _cached_transcription(model: KinematicsModel, intervals: int, volume_measure: VolumeMeasure,
-                          terminal_constraint: bool, stability_rows: bool = False) -> TranscribedOcp:
+                          terminal_constraint: bool, stability_rows: bool = False,
+                          clearance: ClearanceSpec | None = None) -> TranscribedOcp:
     """The cache behind :func:`shared_transcription`, keyed by normalised arguments."""
-    return TranscribedOcp(model, intervals, volume_measure, terminal_constraint, stability_rows)
+    return TranscribedOcp(model, intervals, volume_measure, terminal_constraint, stability_rows,
+                          clearance)

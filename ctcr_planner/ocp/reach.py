@@ -6,7 +6,8 @@ its own (penalty-mode solves keep the NLP without these rows). Terminal configur
 multi-start inverse kinematics (``ik.py``), searched lazily: first the follow-the-leader
 configuration that reaches the target (position targets with a derived y_FTL), then the general
 solutions nearest y(0). Each attempt starts IPOPT from y(t) interpolated linearly from y(0) to a
-terminal configuration, with the equilibria at the nodes (a feasible start), and is stopped after
+terminal configuration (among obstacles: the first of ``avoidance.start_path``'s candidates that keeps
+the clearance), with the equilibria at the nodes (a feasible start), and is stopped after
 REACH_ITERATION_LIMIT iterations; at most MAX_REACH_ATTEMPTS attempts, then the verified
 straight-line motion to the first solution is the plan. A target no IK start reaches (searched
 within IK_TIME_SHARE of the time limit) is UNREACHABLE, planned to the nearest reachable pose. The
@@ -31,6 +32,7 @@ import numpy as np
 
 from ctcr_planner.model.ftl import nearest_follow_the_leader
 
+from . import avoidance
 from .ik import IkSearch, IkSolution, beyond_reach
 from .nlp import TranscribedOcp
 from .problem import OrientationMode, PlanProblem, TerminalMode, VolumeMeasure
@@ -48,7 +50,8 @@ REACH_TIGHTENING = 1e-2
 IK_TIME_SHARE = 0.3
 # Reach mode: at most this many IPOPT solves per request (one per start), each stopped after this
 # many iterations: from a feasible start the section 6 weights converge in 7-40 iterations
-# (bench/reach.py), and a solve that has not converged by then rarely does within a time limit.
+# (bench/reach.py), and a solve that has not converged by then rarely does within a time limit
+# (among obstacles avoidance.ITERATION_LIMIT: going around one takes more).
 MAX_REACH_ATTEMPTS = 3
 REACH_ITERATION_LIMIT = 60
 # Reach mode's IPOPT attempts stop this share of the time limit before it, so that the iteration
@@ -98,7 +101,9 @@ def terminals_and_reference(planner, problem: PlanProblem, budget: Budget):
         source = aligned[0] if aligned else search.nearest
         reference = nearest_follow_the_leader(
             planner.robot, problem.initial_controls if source is None else source.controls)
-    return Terminals(aligned, search), reference
+    order = ((lambda solutions: avoidance.clear_first(planner, problem, solutions))
+             if problem.obstacles else None)
+    return Terminals(aligned, search, order), reference
 
 
 def reach(planner, built: BuiltNlp, problem: PlanProblem, initial, state, terminals: "Terminals",
@@ -114,8 +119,11 @@ def reach(planner, built: BuiltNlp, problem: PlanProblem, initial, state, termin
             start_point = start
         else:
             first = start.controls if first is None else first
-            start_point = planner.interpolated_start(built, problem, initial, start.controls)
-        result = planner.run(built, problem, start_point, callback, budget, REACH_ITERATION_LIMIT,
+            start_point = (avoidance.start_path(planner, built, problem, initial, start.controls)
+                           if problem.obstacles else
+                           planner.interpolated_start(built, problem, initial, start.controls))
+        limit = avoidance.ITERATION_LIMIT if problem.obstacles else REACH_ITERATION_LIMIT
+        result = planner.run(built, problem, start_point, callback, budget, limit,
                              FALLBACK_RESERVE * budget.limit)
         if result.status in (PlanStatus.SUCCEEDED, PlanStatus.CANCELLED, PlanStatus.PREEMPTED):
             if failures:
@@ -164,16 +172,16 @@ def unreachable(planner, built: BuiltNlp, problem: PlanProblem, initial, nearest
 
 class Terminals:
     """The terminal configurations of one request: the given ones (the aligned FTL solution),
-    then those of a lazy IK search (which runs only as far as they are taken); ``nearest`` is the
-    search's nearest miss."""
+    then those of a lazy IK search (which runs only as far as they are taken), reordered by
+    ``order`` (among obstacles: the collision-free ones first); ``nearest`` is the search's
+    nearest miss."""
 
-    def __init__(self, given: list, search: IkSearch | None):
-        self._given, self._search = given, search
+    def __init__(self, given: list, search: IkSearch | None, order=None):
+        self._given, self._search, self._order = given, search, order
 
     def __iter__(self):
-        yield from self._given
-        if self._search is not None:
-            yield from self._search
+        solutions = itertools.chain(self._given, self._search if self._search is not None else ())
+        yield from (self._order(solutions) if self._order is not None else solutions)
 
     @property
     def nearest(self) -> IkSolution | None:
