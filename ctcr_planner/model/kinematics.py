@@ -15,7 +15,9 @@ n_nodes = N * intervals_per_segment + 1. Residual g (nx * n_nodes entries)::
           beta(l_1) ]                                  natural conditions beta_i(l_i) = 0
 
 The stand-alone solve (``KinematicsModel.solve``) condenses this system onto beta(0) and runs
-Newton inside one CasADi call; its nodes satisfy the residual to rounding.
+Newton inside one call of the robot-independent forward-kinematics Function (model/fk_function.py,
+compiled to C by model/compiled.py where a compiler is there); its nodes satisfy the residual to
+rounding.
 Measured (test_kinematics_reference, bench/fk.py): tip error ~ h^4 (observed order 3.97-3.99);
 1 interval x 8 RK4 steps per segment gives ~5e-9 m on the Table 1 robot, 44 unknowns per solve.
 """
@@ -23,73 +25,49 @@ Measured (test_kinematics_reference, bench/fk.py): tip error ~ h^4 (observed ord
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+import math
 
 import casadi as ca
 import numpy as np
 
+from . import compiled as compiled_numerics
 from . import equations as eq
 from . import stability
+from .backbone import Backbone
+from .fk_function import FkLayout, fk_function, moment_scale
 from .robot import Robot
+from .shooting import ShootingGrid
+
+__all__ = ["Backbone", "KinematicsError", "KinematicsModel", "shared_model"]
 
 
 class KinematicsError(RuntimeError):
     """The forward-kinematics BVP could not be solved (non-finite input or no convergence)."""
 
 
-@dataclass
-class Backbone:
-    """Equilibrium backbone at the dense samples (every RK4 sub-step, segment ends included).
-
-    s (n,) [m]; r (n, 3) [m]; q (n, 4) (q4 scalar); alpha, beta (n, N-1) [rad], [N m];
-    segment_ends (N+1,) arclengths 0, L_N, L_N + L_{N-1}, ..., l_1; tip pose at s = l_1;
-    X (nx, n_nodes) the shooting nodes (warm start), y the controls;
-    jacobi_det (n,) det G(s) of the Jacobi criterion (model/stability.py) at the samples, and
-    stability_margin = min_s det G(s): > 0 stable, 0 at a fold (snap), < 0 unstable.
-    """
-
-    s: np.ndarray
-    r: np.ndarray
-    q: np.ndarray
-    alpha: np.ndarray
-    beta: np.ndarray
-    segment_ends: np.ndarray
-    tip_position: np.ndarray
-    tip_quaternion: np.ndarray
-    tip_tangent: np.ndarray
-    X: np.ndarray
-    y: np.ndarray
-    jacobi_det: np.ndarray
-    stability_margin: float
-
-    @property
-    def stable(self) -> bool:
-        """True if the equilibrium is elastically stable (stability_margin > 0)."""
-        return self.stability_margin > 0
-
-
 class KinematicsModel:
     """CasADi model of the BVP (6)-(7) for one robot; builds its Functions once.
 
     Options: ``intervals_per_segment`` shooting intervals per segment, ``substeps`` RK4 steps per
-    interval, ``tol`` Newton tolerance on the max-norm of the residual, ``max_iter`` Newton steps.
+    interval, ``tol`` Newton tolerance on the max-norm of the residual, ``max_iter`` Newton steps,
+    ``compiled``: forward kinematics compiled to C (True), in CasADi's VM (False), or the default
+    (None: compiled if a C compiler is there, unless ``CTCR_COMPILED=0``; model/compiled.py).
+    ``evaluation`` records which path :meth:`solve` uses; both give the same results.
     """
 
     def __init__(self, robot: Robot, intervals_per_segment: int = 1, substeps: int = 8,
-                 tol: float = 1e-12, max_iter: int = 25):
+                 tol: float = 1e-12, max_iter: int = 25, compiled: bool | None = None):
         if intervals_per_segment < 1 or substeps < 1:
             raise ValueError("intervals_per_segment and substeps must be >= 1")
         self.robot = robot
         self.n_tubes = n = robot.n_tubes
         self.intervals_per_segment = intervals_per_segment
         self.substeps = substeps
-        self.nx = eq.state_size(n)
-        self.n_nodes = n * intervals_per_segment + 1
-        self.n_samples = n * intervals_per_segment * substeps + 1
+        self.grid = ShootingGrid(n, intervals_per_segment, substeps)
+        self.nx, self.n_nodes, self.n_samples = self.grid.nx, self.grid.n_nodes, self.grid.n_samples
         self.params = robot.params()
         self.tol = tol
         self.max_iter = max_iter
-        self._intervals = [self._interval_function(k) for k in range(1, n + 1)]
         self._step_jacobians = [stability.rk4_step_jacobian(n, k) for k in range(1, n + 1)]
 
         X = ca.SX.sym("X", self.nx, self.n_nodes)
@@ -97,45 +75,23 @@ class KinematicsModel:
         p = ca.SX.sym("p", self.params.size)
         self.residual = ca.Function("bvp_residual", [X, y, p], [self._residual_expr(X, y, p)],
                                     ["X", "y", "p"], ["g"])
-        self._numeric_setup(X, y)
+        self._guess = ca.Function("fk_guess", [y], [self.sweep_expressions(y, ca.SX.zeros(n - 1))])
+        g = self._residual_expr(X, y, self.params)
+        self._jacobians = ca.Function("fk_jac", [X, y], [ca.jacobian(g, ca.vec(X)),
+                                                         ca.jacobian(g, y)])
+        self._layout = FkLayout(self.grid)
+        self._fk, self.evaluation = _fk_evaluation(self.grid, tol, max_iter,
+                                                   compiled_numerics.requested(compiled))
+        self._fk_call = compiled_numerics.BufferedCall(self._fk, {2: self.params})
 
     # ---- symbolic building blocks -------------------------------------------------------------
 
-    def _interval_function(self, k: int) -> ca.Function:
-        """RK4 over one shooting interval of segment S_k: (x, L_k, p) -> states after each of
-        the ``substeps`` steps (nx x substeps), step h = L_k / (intervals_per_segment * substeps)."""
-        x = ca.SX.sym("x", self.nx)
-        L = ca.SX.sym("L")
-        p = ca.SX.sym("p", self.params.size)
-        h = L / (self.intervals_per_segment * self.substeps)
-        # dx/ds as a Function: calling it on SX inlines the same expression graph, built once in
-        # C++ instead of 4 * substeps times in Python (KinematicsModel of Table 1: 0.54 s -> 0.11 s).
-        rhs = ca.Function(f"rhs_S{k}", [x, p], [eq.rhs(x, p, self.n_tubes, k)])
-
-        def f(z):
-            return rhs(z, p)
-
-        states, z = [], x
-        for _ in range(self.substeps):
-            k1 = f(z)
-            k2 = f(z + h / 2 * k1)
-            k3 = f(z + h / 2 * k2)
-            k4 = f(z + h * k3)
-            z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-            states.append(z)
-        return ca.Function(f"rk4_interval_S{k}", [x, L, p], [ca.horzcat(*states)])
-
-    def _intervals_along(self, y):
-        """(k, L_k) for each shooting interval from the base to the tip."""
-        n, m = self.n_tubes, self.intervals_per_segment
-        return [(k, y[k - 1]) for k in range(n, 0, -1) for _ in range(m)]
-
     def _residual_expr(self, X, y, p):
-        n = self.n_tubes
+        n, grid = self.n_tubes, self.grid
         base = eq.base_conditions(y, n)
         g = [X[:base.shape[0], 0] - base]
-        for j, (k, L) in enumerate(self._intervals_along(y)):
-            g.append(X[:, j + 1] - self._intervals[k - 1](X[:, j], L, p)[:, -1])
+        for j, (k, L) in enumerate(grid.intervals_along(y)):
+            g.append(X[:, j + 1] - grid.interval(k)(X[:, j], L, p)[:, -1])
         g.append(X[7 + (n - 1):, -1])
         return ca.vertcat(*g)
 
@@ -148,13 +104,13 @@ class KinematicsModel:
         Tip quantities are read from the last node, so they are linear in X (except d3).
         """
         p = self.params if p is None else p
-        n = self.n_tubes
-        states = [X[:, 0]] + [self._intervals[k - 1](X[:, j], L, p)
-                              for j, (k, L) in enumerate(self._intervals_along(y))]
+        n, grid = self.n_tubes, self.grid
+        states = [X[:, 0]] + [grid.interval(k)(X[:, j], L, p)
+                              for j, (k, L) in enumerate(grid.intervals_along(y))]
         S = ca.horzcat(*states)
         q_tip = X[3:7, -1]
         return {
-            "s": self._sample_arclengths(y),
+            "s": grid.sample_arclengths(y),
             "r": S[0:3, :],
             "q": S[3:7, :],
             "alpha": S[7:7 + n - 1, :],
@@ -162,7 +118,7 @@ class KinematicsModel:
             "tip_position": X[0:3, -1],
             "tip_quaternion": q_tip,
             "tip_tangent": eq.directors(q_tip)[2],
-            "segment_ends": self._segment_ends(y),
+            "segment_ends": grid.segment_ends(y),
         }
 
     def jacobi_determinant_expressions(self, X, y, p=None):
@@ -172,99 +128,43 @@ class KinematicsModel:
         The stability margin is its minimum; rows det G(s_j) >= delta constrain it smoothly."""
         p = self.params if p is None else p
         bb = self.backbone_expressions(X, y, p)
-        Z = ca.vertcat(bb["alpha"], bb["beta"])
-        return stability.jacobi_determinants(Z, self._sample_steps(y), self._step_jacobians,
-                                             self.n_tubes, p)
 
-    def _sample_steps(self, y):
-        """(k, h) of every RK4 sub-step from the base to the tip (between consecutive samples)."""
-        steps = self.intervals_per_segment * self.substeps
-        return [(k, L / steps) for k, L in self._intervals_along(y) for _ in range(self.substeps)]
+        def back_step(k, z, h, W):
+            return stability.jacobi_back_step(self._step_jacobians[k - 1], z, h, p, W)
 
-    def _segment_ends(self, y):
-        """Arclengths 0, L_N, L_N + L_{N-1}, ..., l_1 of the segment boundaries (row vector)."""
-        ends = [0]
-        for k in range(self.n_tubes, 0, -1):
-            ends.append(ends[-1] + y[k - 1])
-        return ca.horzcat(*ends)
-
-    def _sample_arclengths(self, y):
-        """Arclength of every sample (node 0 and each RK4 sub-step), row vector."""
-        steps = self.intervals_per_segment * self.substeps
-        s = [0]
-        for k in range(self.n_tubes, 0, -1):
-            s += [s[-1] + y[k - 1] * (i + 1) / steps for i in range(steps)]
-            s[-1] = s[-steps - 1] + y[k - 1]
-        return ca.horzcat(*s)
-
-    # ---- numeric functions ---------------------------------------------------------------------
+        return stability.jacobi_determinants(ca.vertcat(bb["alpha"], bb["beta"]),
+                                             self.grid.sample_steps(y), back_step, self.n_tubes)
 
     def sweep_expressions(self, y, beta0, p=None):
         """Nodes (nx x n_nodes) of the forward sweep from x(0) = (7) with beta(0) = beta0, as
         CasADi expressions (single shooting: the base conditions and continuity hold exactly;
         y is an equilibrium iff the natural conditions beta(l_1) = nodes[-(N-1):, -1] vanish)."""
-        return self._sweep_expr(y, beta0, self.params if p is None else p)
+        return self.grid.sweep_nodes(y, beta0, self.params if p is None else p)
 
     @property
     def moment_scale(self) -> float:
         """K33_1 max|u_hat_1| [N m]: the scale that makes the twist moments beta dimensionless."""
-        return self.robot.tubes[0].K33 * max(np.abs(self.robot.tubes[0].precurvature).max(), 1.0)
+        return float(moment_scale(ca.DM(self.params), self.n_tubes))
 
-    def _sweep_expr(self, y, beta0, p):
-        """Nodes (nx x n_nodes) of the forward sweep from x(0) = (7) with beta(0) = beta0."""
-        x = ca.vertcat(eq.base_conditions(y, self.n_tubes), beta0)
-        nodes = [x]
-        for k, L in self._intervals_along(y):
-            x = self._intervals[k - 1](x, L, p)[:, -1]
-            nodes.append(x)
-        return ca.horzcat(*nodes)
-
-    def _numeric_setup(self, X, y):
-        """Build, with p fixed, one Function ``_fk``: (y, beta0 guess) -> flat vector of the
-        solved nodes, the backbone samples and the final shooting residual.
-
-        The forward solve condenses the multiple-shooting residual onto its only free unknowns
-        beta(0): the continuity and base rows are satisfied exactly by the sweep through the same
-        RK4 interval maps, and Newton (exact AD Jacobian, inside CasADi) solves
-        beta(l_1)(beta(0)) = 0, made dimensionless by K33_1 max|u_hat|. The returned nodes thus
-        satisfy ``residual == 0`` to rounding; only N-1 unknowns need a linear solve.
-        """
-        p, nb = self.params, self.n_tubes - 1
-        beta0 = ca.SX.sym("beta0", nb)
-        nodes = self._sweep_expr(y, beta0, p)
-        shoot = ca.Function("fk_shoot", [beta0, y], [nodes[7 + nb:, -1] / self.moment_scale])
-        sweep = ca.Function("fk_sweep", [beta0, y], [nodes])
-        self._guess = ca.Function("fk_guess", [y], [self._sweep_expr(y, ca.SX.zeros(nb), p)])
-        bb = self.backbone_expressions(X, y, p)
-        bb["jacobi_det"] = self.jacobi_determinant_expressions(X, y, p)
-        self._backbone_keys = [("s", 1), ("r", 3), ("q", 4), ("alpha", nb), ("beta", nb),
-                               ("segment_ends", 1), ("tip_tangent", 1), ("jacobi_det", 1)]
-        backbone = ca.Function("fk_backbone", [X, y], [ca.vertcat(*[ca.vec(bb[k])
-                                                                   for k, _ in self._backbone_keys])])
-        yM, guess = ca.MX.sym("y", 2 * self.n_tubes), ca.MX.sym("beta0", nb)
-        if nb:
-            newton = ca.rootfinder("fk_newton", "newton", shoot, {
-                "abstol": self.tol, "abstolStep": 1e-300, "max_iter": self.max_iter,
-                "error_on_fail": False, "linear_solver": "csparse"})
-            b0 = newton(guess, yM)
-        else:
-            b0 = guess
-        XM = sweep(b0, yM)
-        self._fk = ca.Function("fk", [yM, guess], [ca.vertcat(
-            ca.vec(XM), backbone(XM, yM), ca.norm_inf(shoot(b0, yM)))])
-        g = self._residual_expr(X, y, p)
-        self._jacobians = ca.Function("fk_jac", [X, y], [ca.jacobian(g, ca.vec(X)),
-                                                         ca.jacobian(g, y)])
+    # ---- numeric functions ---------------------------------------------------------------------
 
     def _check_controls(self, y) -> np.ndarray:
         y = np.asarray(y, dtype=float).ravel()
         if y.size != 2 * self.n_tubes:
             raise KinematicsError(f"y must have 2N = {2 * self.n_tubes} entries, got {y.size}")
-        if not np.all(np.isfinite(y)):
-            raise KinematicsError(f"non-finite controls y = {y}")
-        if np.any(y[:self.n_tubes] < 0):
-            raise KinematicsError(f"negative segment lengths L = {y[:self.n_tubes]}")
+        if not (math.isfinite(y.sum()) and y[:self.n_tubes].min() >= 0):   # one cheap test
+            self._check_values(y[None, :])                                 # raises, with why
         return y
+
+    def _check_values(self, Y: np.ndarray) -> np.ndarray:
+        """Y (m x 2N) if every row is finite with L >= 0, else KinematicsError naming one."""
+        for bad, what in ((~np.all(np.isfinite(Y), axis=1), "non-finite controls y"),
+                          (np.any(Y[:, :self.n_tubes] < 0, axis=1), "negative segment lengths in y")):
+            if bad.any():
+                row = int(np.argmax(bad))
+                where = f"configuration {row}: " if len(Y) > 1 else ""
+                raise KinematicsError(f"{where}{what} = {Y[row].tolist()}")
+        return Y
 
     def initial_guess(self, y) -> np.ndarray:
         """Numeric X0 (nx x n_nodes): the forward sweep with beta(0) = 0 (exact if planar)."""
@@ -279,11 +179,28 @@ class KinematicsModel:
         stability_margin <= 0 (issue 16), or does not converge, the equilibria of
         :meth:`equilibria` are searched and the stable one nearest the guess (in beta(0)) is
         returned. An unstable one is returned (its margin says so) only if none of those is
-        stable. A stable solve costs one CasADi call (the margin is part of it). Raises
-        KinematicsError on bad input or if no equilibrium is found."""
-        y = self._check_controls(y)
-        guess = self._beta0_guess(X0, beta0)
-        first = self._solve_from(y, guess[:, None])[0]
+        stable. A stable solve costs one call of the forward-kinematics Function (the margin is
+        part of it), through buffers allocated once. Raises KinematicsError on bad input or if no
+        equilibrium is found."""
+        return self._stable_solution(self._check_controls(y), self._beta0_guess(X0, beta0))
+
+    def solve_many(self, Y) -> list[Backbone]:
+        """:meth:`solve` of every row of Y (m x 2N controls, each from beta(0) = 0), the input
+        checked at once: workspace sampling, the ``fk`` verb. KinematicsError names the row."""
+        Y = np.array(Y, dtype=float, ndmin=2)
+        if Y.ndim != 2 or Y.shape[1] != 2 * self.n_tubes:
+            raise KinematicsError(f"Y must have 2N = {2 * self.n_tubes} columns, got shape {Y.shape}")
+        zero, solutions = np.zeros(self.n_tubes - 1), []
+        for i, y in enumerate(self._check_values(Y)):
+            try:
+                solutions.append(self._stable_solution(y, zero))
+            except KinematicsError as exc:
+                raise KinematicsError(f"configuration {i}: {exc}") from exc
+        return solutions
+
+    def _stable_solution(self, y, guess) -> Backbone:
+        """:meth:`solve` of checked controls y from the beta(0) ``guess``."""
+        first = self._converged(self._fk_call(y, guess).copy(), y)
         if first is not None and first.stable:
             return first
         found = self.equilibria(y)
@@ -346,29 +263,18 @@ class KinematicsModel:
         return X0[7 + nb:, 0]
 
     def _solve_from(self, y, starts) -> list:
-        """Newton from each column of ``starts`` ((N-1) x m) in one CasADi call: the Backbone
-        of each start, or None where Newton did not converge."""
+        """Newton from each column of ``starts`` ((N-1) x m) in one call: the Backbone of each
+        start, or None where Newton did not converge."""
         m = starts.shape[1]
-        fk = self._fk if m == 1 else self._fk_map(m)
-        out = np.array(fk(np.repeat(y[:, None], m, axis=1), starts)).reshape(-1, m, order="F")
-        return [self._make_backbone(o[:-1], y)
-                if np.all(np.isfinite(o)) and o[-1] <= 1e3 * self.tol else None for o in out.T]
+        out = np.array(self._fk_map(m)(y, starts, self.params)).T.copy()   # row i: start i
+        return [self._converged(o, y) for o in out]
 
-    def _make_backbone(self, flat, y) -> Backbone:
-        """Split the flat output of ``_fk`` into a Backbone."""
-        nX = self.nx * self.n_nodes
-        X = flat[:nX].reshape((self.nx, self.n_nodes), order="F")
-        parts, i = {}, nX
-        for key, rows in self._backbone_keys:
-            cols = {"segment_ends": self.n_tubes + 1, "tip_tangent": 3}.get(key, self.n_samples)
-            parts[key] = flat[i:i + rows * cols].reshape((cols, rows))
-            i += rows * cols
-        dets = parts["jacobi_det"].ravel()
-        return Backbone(s=parts["s"].ravel(), r=parts["r"], q=parts["q"], alpha=parts["alpha"],
-                        beta=parts["beta"], segment_ends=parts["segment_ends"].ravel(),
-                        tip_position=X[0:3, -1].copy(), tip_quaternion=X[3:7, -1].copy(),
-                        tip_tangent=parts["tip_tangent"].ravel(), X=X, y=y,
-                        jacobi_det=dets, stability_margin=float(dets.min()))
+    def _converged(self, flat: np.ndarray, y) -> Backbone | None:
+        """The Backbone of one output of the forward-kinematics Function (views of ``flat``), or
+        None if Newton did not converge (non-finite, or residual above 1e3 tol)."""
+        if math.isfinite(flat.sum()) and self._layout.residual(flat) <= 1e3 * self.tol:
+            return self._layout.backbone(flat, y)
+        return None
 
     def tip_jacobian(self, y, X=None) -> np.ndarray:
         """d tip_position / d y (3 x 2N) by the implicit function theorem on the residual:
@@ -382,22 +288,38 @@ class KinematicsModel:
 
 
 def shared_model(robot: Robot, intervals_per_segment: int = 1, substeps: int = 8,
-                 tol: float = 1e-12, max_iter: int = 25) -> KinematicsModel:
+                 tol: float = 1e-12, max_iter: int = 25,
+                 compiled: bool | None = None) -> KinematicsModel:
     """The process's one :class:`KinematicsModel` of ``robot`` (a frozen, hashable Robot) with
     these options, built on first use (at most 16 are kept, least recently used dropped).
 
     Safe to share between nodes and threads: a built model is never modified (its CasADi
-    Functions and numbers are fixed at construction), and CasADi evaluates one Function from
+    Functions and numbers are fixed at construction), CasADi evaluates one Function from
     several threads at once, each call with its own work memory (the pinned wheel is built with
     CASADI_WITH_THREAD and CASADI_WITH_THREADSAFE_SYMBOLICS; test_kinematics checks concurrent
-    solves against serial ones). sim_node and planner_node take their models from here, so the
-    nodes of one process (composed, or the in-process tests) build each model once.
+    solves against serial ones), and :meth:`KinematicsModel.solve` keeps its buffers per thread.
+    sim_node and planner_node take their models from here, so the nodes of one process
+    (composed, or the in-process tests) build each model once.
     """
-    return _cached_model(robot, intervals_per_segment, substeps, tol, max_iter)
+    return _cached_model(robot, intervals_per_segment, substeps, tol, max_iter, compiled,
+                         compiled_numerics.requested(compiled))
 
 
 @functools.lru_cache(maxsize=16)
-def _cached_model(*arguments) -> KinematicsModel:
+def _cached_model(robot, intervals_per_segment, substeps, tol, max_iter, compiled,
+                  mode) -> KinematicsModel:
     """The cache behind :func:`shared_model`, keyed by all its arguments in order (so that a
-    default and the same value given by keyword are one key)."""
-    return KinematicsModel(*arguments)
+    default and the same value given by keyword are one key) and by the evaluation ``mode``
+    that ``compiled`` stands for (``CTCR_COMPILED`` may change it)."""
+    return KinematicsModel(robot, intervals_per_segment, substeps, tol, max_iter, compiled)
+
+
+@functools.lru_cache(maxsize=32)
+def _fk_evaluation(grid: ShootingGrid, tol: float, max_iter: int, mode: str):
+    """(Function, Evaluation) of the forward kinematics: one per grid, tolerance and mode in the
+    process, shared by every robot of N tubes (p is an input)."""
+    interpreted = fk_function(grid, tol, max_iter, for_c=False)
+    if mode == "interpreted":
+        return compiled_numerics.evaluate(interpreted, mode)
+    return compiled_numerics.evaluate(fk_function(grid, tol, max_iter, for_c=True), mode,
+                                      interpreted)

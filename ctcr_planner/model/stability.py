@@ -35,6 +35,8 @@ This converges to the continuous G with the model's order h^4.
 
 from __future__ import annotations
 
+import functools
+
 import casadi as ca
 import numpy as np
 
@@ -62,28 +64,54 @@ def torsion_jacobian(n_tubes: int, k: int) -> ca.Function:
                        [ca.jacobian(torsion_rhs(z, p, n_tubes, k), z)])
 
 
-def rk4_step_jacobian(n_tubes: int, k: int) -> ca.Function:
-    """(z, h, p) -> M = d Phi / d z of one RK4 step of length h of the torsion rows in segment
-    S_k: the tangent map of the model's discrete torsion sweep (same stages as the model's RK4)."""
-    nz = torsion_size(n_tubes)
-    z, h = ca.SX.sym("z", nz), ca.SX.sym("h")
+@functools.cache
+def torsion_rk4_step(n_tubes: int, k: int) -> ca.Function:
+    """(z, h, p) -> Phi(z): one RK4 step of length h of the torsion rows in segment S_k, the same
+    stages as the model's RK4 (the torsion rows of its step, which do not depend on r or q)."""
+    z, h = ca.SX.sym("z", torsion_size(n_tubes)), ca.SX.sym("h")
     p = ca.SX.sym("p", eq.param_size(n_tubes))
     rhs = ca.Function("torsion_rhs", [z, p], [torsion_rhs(z, p, n_tubes, k)])
     k1 = rhs(z, p)
     k2 = rhs(z + h / 2 * k1, p)
     k3 = rhs(z + h / 2 * k2, p)
     k4 = rhs(z + h * k3, p)
-    step = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.Function(f"rk4_step_jacobian_S{k}", [z, h, p], [ca.jacobian(step, z)])
+    return ca.Function(f"torsion_rk4_step_S{k}", [z, h, p],
+                       [z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
 
 
-def jacobi_determinants(Z, steps, step_jacobians, n_tubes: int, p):
+def rk4_step_jacobian(n_tubes: int, k: int) -> ca.Function:
+    """(z, h, p) -> M = d Phi / d z of one RK4 step of length h of the torsion rows in segment
+    S_k (:func:`torsion_rk4_step`): the tangent map of the model's discrete torsion sweep."""
+    step = torsion_rk4_step(n_tubes, k)
+    z, h, p = step.sx_in()
+    return ca.Function(f"rk4_step_jacobian_S{k}", [z, h, p], [ca.jacobian(step(z, h, p), z)])
+
+
+def jacobi_back_step(step_jacobian: ca.Function, z, h, p, W):
+    """One step of the backward sweep: W_j = M_j^{-1} W_{j+1} with M_j = step_jacobian(z_j, h, p)
+    (:func:`rk4_step_jacobian`), and det G_j = det W_j[:N-1, :]."""
+    W = ca.solve(step_jacobian(z, h, p), W)
+    return W, ca.det(W[:W.shape[1], :])
+
+
+@functools.cache
+def jacobi_back_step_function(n_tubes: int, k: int) -> ca.Function:
+    """:func:`jacobi_back_step` of S_k as one SX Function (z, h, p, W) -> (W_j, det G_j), for
+    sweeps that call it (MX) instead of inlining it."""
+    nz, nb = torsion_size(n_tubes), n_tubes - 1
+    z, h, W = ca.SX.sym("z", nz), ca.SX.sym("h"), ca.SX.sym("W", nz, nb)
+    p = ca.SX.sym("p", eq.param_size(n_tubes))
+    return ca.Function(f"jacobi_back_step_S{k}", [z, h, p, W],
+                       list(jacobi_back_step(rk4_step_jacobian(n_tubes, k), z, h, p, W)))
+
+
+def jacobi_determinants(Z, steps, back_step, n_tubes: int):
     """det G at every sample, as a CasADi row vector (1 x n_samples).
 
     Z: torsion states at the samples s_0 = 0 < s_1 < ... < s_n = l_1 (nz x (n+1)), the model's
     RK4 sub-steps from the base to the tip; steps: (k, h) of the step from s_j to s_{j+1};
-    step_jacobians[k - 1]: :func:`rk4_step_jacobian` of S_k. Backwards from W = [I; 0] at the
-    tip, W_j = M_j^{-1} W_{j+1}; det G_j = det W_j[:N-1, :].
+    back_step(k, z_j, h, W_{j+1}) -> (W_j, det G_j): :func:`jacobi_back_step` of S_k (inlined, or
+    a call of :func:`jacobi_back_step_function`). Backwards from W = [I; 0] at the tip (det 1).
     """
     nb = n_tubes - 1
     if nb == 0:
@@ -92,8 +120,8 @@ def jacobi_determinants(Z, steps, step_jacobians, n_tubes: int, p):
     dets = [ca.det(W[:nb, :])]
     for j in range(len(steps) - 1, -1, -1):
         k, h = steps[j]
-        W = ca.solve(step_jacobians[k - 1](Z[:, j], h, p), W)
-        dets.append(ca.det(W[:nb, :]))
+        W, det = back_step(k, Z[:, j], h, W)
+        dets.append(det)
     return ca.horzcat(*dets[::-1])
 
 
