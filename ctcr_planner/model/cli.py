@@ -54,18 +54,10 @@ def run_fk(args) -> int:
     try:
         robot = load_robot(args.robot or default_robot_file())
         ys = _read_configs(args.configs, robot.n_tubes)
-        model = KinematicsModel(robot)
-        out = []
-        for i, y in enumerate(ys):
-            try:
-                b = model.solve(y)
-            except KinematicsError as exc:
-                raise KinematicsError(f"configuration {i}: {exc}") from exc
-            out.append({"tip_position": b.tip_position.tolist(),
-                        "stability_margin": b.stability_margin,
-                        "tip_quaternion": b.tip_quaternion.tolist(),
-                        "tip_tangent": b.tip_tangent.tolist(),
-                        "backbone": {"s": b.s.tolist(), "r": b.r.tolist()}})
+        solutions = KinematicsModel(robot).solve_many(np.reshape(ys, (-1, 2 * robot.n_tubes)))
+        out = [{"tip_position": b.tip_position.tolist(), "stability_margin": b.stability_margin,
+                "tip_quaternion": b.tip_quaternion.tolist(), "tip_tangent": b.tip_tangent.tolist(),
+                "backbone": {"s": b.s.tolist(), "r": b.r.tolist()}} for b in solutions]
     except (OSError, ValueError, KinematicsError) as exc:
         print(f"ctcr_planner fk: error: {exc}", file=sys.stderr)
         return 1

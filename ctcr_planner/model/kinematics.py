@@ -153,16 +153,17 @@ class KinematicsModel:
         if y.size != 2 * self.n_tubes:
             raise KinematicsError(f"y must have 2N = {2 * self.n_tubes} entries, got {y.size}")
         if not (math.isfinite(y.sum()) and y[:self.n_tubes].min() >= 0):   # one cheap test
-            self._check_values(y[None, :])                                 # raises, with why
+            self._check_values(y[None, :], numbered=False)                 # raises, with why
         return y
 
-    def _check_values(self, Y: np.ndarray) -> np.ndarray:
-        """Y (m x 2N) if every row is finite with L >= 0, else KinematicsError naming one."""
+    def _check_values(self, Y: np.ndarray, numbered: bool = True) -> np.ndarray:
+        """Y (m x 2N) if every row is finite with L >= 0, else KinematicsError about the first
+        bad row (``numbered``: its index is in the message)."""
         for bad, what in ((~np.all(np.isfinite(Y), axis=1), "non-finite controls y"),
                           (np.any(Y[:, :self.n_tubes] < 0, axis=1), "negative segment lengths in y")):
             if bad.any():
                 row = int(np.argmax(bad))
-                where = f"configuration {row}: " if len(Y) > 1 else ""
+                where = f"configuration {row}: " if numbered else ""
                 raise KinematicsError(f"{where}{what} = {Y[row].tolist()}")
         return Y
 
