@@ -141,7 +141,7 @@ class KinematicsModel:
         y is an equilibrium iff the natural conditions beta(l_1) = nodes[-(N-1):, -1] vanish)."""
         return self.grid.sweep_nodes(y, beta0, self.params if p is None else p)
 
-    @property
+    @functools.cached_property
     def moment_scale(self) -> float:
         """K33_1 max|u_hat_1| [N m]: the scale that makes the twist moments beta dimensionless."""
         return float(moment_scale(ca.DM(self.params), self.n_tubes))
