@@ -201,7 +201,7 @@ class KinematicsModel:
 
     def _stable_solution(self, y, guess) -> Backbone:
         """:meth:`solve` of checked controls y from the beta(0) ``guess``."""
-        first = self._converged(self._fk_call(y, guess).copy(), y)
+        first = self._solve_from(y, guess[:, None])[0]
         if first is not None and first.stable:
             return first
         found = self.equilibria(y)
@@ -265,8 +265,10 @@ class KinematicsModel:
 
     def _solve_from(self, y, starts) -> list:
         """Newton from each column of ``starts`` ((N-1) x m) in one call: the Backbone of each
-        start, or None where Newton did not converge."""
+        start, or None where Newton did not converge. One start goes through the buffers."""
         m = starts.shape[1]
+        if m == 1:
+            return [self._converged(self._fk_call(y, starts[:, 0]).copy(), y)]
         out = np.array(self._fk_map(m)(y, starts, self.params)).T.copy()   # row i: start i
         return [self._converged(o, y) for o in out]
 
