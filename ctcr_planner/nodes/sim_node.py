@@ -5,7 +5,12 @@ It holds the joint state (joint convention of ctcr_planner.model.joints), accept
 (:mod:`.trajectory_input`: joint names, point sizes, finite values, increasing times, bounded
 travel; otherwise a logged rejection and ExecutionStatus REJECTED) and integrates its commanded
 joint velocities at a fixed rate ``rate_hz`` from its current state, clamped to the length bounds
-of the robot YAML (a clamp is logged and reported).
+of the robot YAML (a clamp is logged and reported). A trajectory starts at its ``header.stamp``
+(zero or passed: on arrival) and replaces the one executing then, as ros2_control's
+joint_trajectory_controller does (:mod:`.execution`); the state is continuous across it, and the
+velocity jump that the two trajectories command is reported in its EXECUTING status.
+``joint_states`` are stamped with the time of the state (the integration runs in whole steps of
+each trajectory's own time, so it lands on the points' times).
 
 Velocity command: piecewise constant (zero-order hold): each point's velocity holds from its
 time until the next point's (the first point's also before it), integrated exactly over every
@@ -31,7 +36,6 @@ the latest ``obstacles`` set over the trajectory's followed states and its end (
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -53,6 +57,7 @@ from ctcr_planner.ocp.collision import backbone_clearance
 from .common import (DEFAULT_ROBOT_FILE, ParamSpec, declare_parameters, resolve_robot_file,
                      run_node, usage_text)
 from .diagnostics import Diagnostics, SimDiagnostics
+from .execution import NS, Execution, VelocityProfile, stamp_ns
 from .markers import robot_markers
 from .obstacles import ObstacleInput
 from .topics import EXECUTED_TRAJECTORY_QOS, QOS
@@ -91,74 +96,6 @@ INTERFACES = (
 )
 
 
-@dataclass
-class VelocityProfile:
-    """Joint velocities piecewise constant (zero-order hold): point i's velocity from t_i until
-    t_{i+1} (times (P,), velocities (P, 2N)), the first point's also before t_0, the last point's
-    at t_{P-1} (where the execution ends); :meth:`displacement` integrates it exactly."""
-
-    times: np.ndarray
-    velocities: np.ndarray
-    _integral: np.ndarray = field(init=False, repr=False)
-
-    def __post_init__(self):
-        steps = np.diff(self.times)[:, None]
-        pieces = self.velocities[:-1] * steps
-        self._integral = np.vstack([np.zeros((1, self.velocities.shape[1])), np.cumsum(pieces, 0)])
-
-    @property
-    def duration(self) -> float:
-        return float(self.times[-1])
-
-    def _segment(self, t: float) -> int:
-        """Index i of the point whose velocity holds at t (t_i <= t < t_{i+1}; 0 before t_0)."""
-        return max(int(np.searchsorted(self.times, t, side="right")) - 1, 0)
-
-    def velocity(self, t: float) -> np.ndarray:
-        return self.velocities[self._segment(t)].copy()
-
-    def _antiderivative(self, t: float) -> np.ndarray:
-        """int_{t_0}^t v (negative before t_0, where v is the first point's velocity)."""
-        if t <= self.times[0]:
-            return (t - self.times[0]) * self.velocities[0]
-        i = min(self._segment(t), len(self.times) - 1)
-        return self._integral[i] + self.velocities[i] * (t - self.times[i])
-
-    def displacement(self, t0: float, t1: float) -> np.ndarray:
-        """int_{t0}^{t1} v(t) dt for 0 <= t0 <= t1 <= duration."""
-        return self._antiderivative(t1) - self._antiderivative(t0)
-
-
-
-@dataclass
-class Execution:
-    """A trajectory being executed: its profile, stamp, sim time elapsed, clamped joints, the tip
-    jumps [m] of the snaps during it, the lowest stability margin of the equilibria followed
-    (every continuation step; inf before the first), and its smallest clearance to the obstacles
-    so far [m]."""
-
-    profile: VelocityProfile
-    stamp: Time
-    final_positions: np.ndarray
-    elapsed: float = 0.0
-    clamped: set = field(default_factory=set)
-    snap_jumps: list = field(default_factory=list)
-    lowest_margin: float = math.inf
-    min_clearance: float = math.inf
-
-    @property
-    def progress(self) -> float:
-        return 1.0 if self.profile.duration == 0 else min(self.elapsed / self.profile.duration, 1.0)
-
-    @property
-    def snap_summary(self) -> str:
-        """'' without snaps, else their number and the largest tip jump."""
-        if not self.snap_jumps:
-            return ""
-        return (f"the robot snapped {len(self.snap_jumps)} time(s), largest tip jump "
-                f"{max(self.snap_jumps):.3g} m")
-
-
 class SimNode(Node):
     """Simulated actuator driver; see the module docstring. ``**kwargs`` go to rclpy's Node."""
 
@@ -174,6 +111,9 @@ class SimNode(Node):
         self.joints = self._initial_joints(value("initial_controls"))
         self.velocities = np.zeros(2 * self.n_tubes)
         self.execution: Execution | None = None
+        self._queued: list[Execution] = []   # trajectories waiting for their start, in order
+        self._step_ns = round(NS * self.step)
+        self._state_time = self._now()        # [ns] the time of the joint state held
         self._backbone = None   # the equilibrium followed to the joint state (continuation)
         self.obstacles = ObstacleInput(self, lambda: self.frame_id)
         self._follow(None)
@@ -210,7 +150,8 @@ class SimNode(Node):
     # ---- trajectories ---------------------------------------------------------------------------
 
     def _on_trajectory(self, data: bytes) -> None:
-        """A serialised JointTrajectory: rejected, or executed from the current state."""
+        """A serialised JointTrajectory: rejected, or queued to start at its stamp (at once if
+        zero or passed); it drops the queued ones that would start at or after it (execution.py)."""
         try:
             stamp, times, positions, velocities = parse_trajectory(data, self.n_tubes)
         except TrajectoryRejected as exc:
@@ -218,43 +159,89 @@ class SimNode(Node):
             self._publish_status(ExecutionStatus.STATE_REJECTED, f"rejected: {exc}",
                                  stamp=exc.stamp)
             return
-        if self.execution is not None:
-            summary = self.execution.snap_summary
+        now = self._now()
+        trajectory = Execution(VelocityProfile(times, velocities), stamp, positions[-1],
+                               start=max(stamp_ns(stamp), now), first_positions=positions[0])
+        for dropped in [queued for queued in self._queued if queued.start >= trajectory.start]:
+            self._publish_status(ExecutionStatus.STATE_ABORTED, "replaced before its start by a "
+                                 "trajectory starting earlier", stamp=dropped.stamp)
+        self._queued = [queued for queued in self._queued if queued.start < trajectory.start]
+        self._queued.append(trajectory)
+        if trajectory.start > now:
+            self.get_logger().debug(f"a trajectory of {len(times)} points starts in "
+                                    f"{(trajectory.start - now) / NS:.3f} s")
+        self._start_due(now)
+
+    def _start_due(self, now: int) -> None:
+        """Start the queued trajectories whose start has come, each once the one executing has
+        run exactly up to that start."""
+        while self._queued and self._queued[0].start <= now:
+            trajectory = self._queued.pop(0)
+            if self.execution is not None:
+                self._advance(self.execution, (trajectory.start - self.execution.start) / NS)
+            self._begin(trajectory)
+
+    def _begin(self, trajectory: Execution) -> None:
+        """Execute ``trajectory`` from the state held (the one executing ends ABORTED, replaced);
+        a start elsewhere is logged, a replacement's velocity jump reported."""
+        replaced, jump = self.execution, np.abs(trajectory.profile.velocity(0.0) - self.velocities)
+        message = "executing"
+        if replaced is not None:
+            summary = replaced.snap_summary
             self._publish_status(ExecutionStatus.STATE_ABORTED, "replaced by a newer trajectory"
-                                 + (f"; {summary}" if summary else ""), self.execution)
-        start_error = np.abs(positions[0] - self.joints).max()
+                                 + (f"; {summary}" if summary else ""), replaced)
+            message += (f"; replaced a trajectory at its t = {replaced.elapsed:.3f} s, velocity "
+                        f"jump {jump.max():.3g} ({joint_names(self.n_tubes)[int(np.argmax(jump))]}; "
+                        "as the two trajectories command)")
+        start_error = np.abs(trajectory.first_positions - self.joints).max()
         if start_error > START_MISMATCH_WARNING:
             self.get_logger().warning(
                 f"trajectory starts {start_error:.3g} away from the current joint state; "
                 "integrating its rates from the current state")
-        self.execution = Execution(VelocityProfile(times, velocities), stamp, positions[-1])
-        self.get_logger().info(f"executing a trajectory of {len(times)} points over "
-                               f"{self.execution.profile.duration:.3g} s")
-        self._publish_status(ExecutionStatus.STATE_EXECUTING, "executing", self.execution)
+        self.execution, self.velocities = trajectory, trajectory.profile.velocity(0.0)
+        self.get_logger().info(f"{message}: {len(trajectory.profile.times)} points over "
+                               f"{trajectory.profile.duration:.3g} s")
+        self._publish_status(ExecutionStatus.STATE_EXECUTING, message, trajectory)
 
     def _integrate(self) -> None:
-        """One fixed step of the integration, then joint_states. A step whose state would not be
-        finite (validation prevents it) aborts the trajectory and keeps the last state."""
+        """Start what is due, integrate the execution to the clock (whole steps of its own time,
+        so that its steps land on its points' times), then joint_states stamped with the time of
+        the state."""
+        now = self._now()
+        self._start_due(now)
+        self._state_time = now
         execution = self.execution
         if execution is not None:
-            t0 = execution.elapsed
-            t1 = min(t0 + self.step, execution.profile.duration)
-            with np.errstate(over="ignore", invalid="ignore"):
-                moved = self.joints + execution.profile.displacement(t0, t1)
-                velocities = execution.profile.velocity(t1)
-            if np.all(np.isfinite(moved)) and np.all(np.isfinite(velocities)):
-                self.joints, names = clamp_joints(self.robot, moved)
-                self.velocities = velocities
-                execution.elapsed = t1
-                self._report_clamps(execution, names)
-                if t1 >= execution.profile.duration:
-                    self._finish(execution)
-            else:
-                self._stop(execution, f"the integration left the finite range at t = {t1:.3f} s; "
-                           "holding the last finite state")
-        self._joint_pub.publish(JointState(header=self._header(), name=joint_names(self.n_tubes),
-                                           position=self.joints.tolist(),
-                                           velocity=self.velocities.tolist()))
+            steps = (now - execution.start) // self._step_ns
+            self._advance(execution, max(steps * self.step, execution.elapsed))
+        self._joint_pub.publish(JointState(
+            header=Header(stamp=Time(sec=self._state_time // NS, nanosec=self._state_time % NS),
+                          frame_id=self.frame_id),
+            name=joint_names(self.n_tubes), position=self.joints.tolist(),
+            velocity=self.velocities.tolist()))
+
+    def _advance(self, execution: Execution, t: float) -> None:
+        """Integrate ``execution`` from its elapsed time to ``t`` (at most its end, which finishes
+        it). A step whose state would not be finite (validation prevents it) aborts the
+        trajectory and keeps the last state."""
+        t0, t1 = execution.elapsed, min(t, execution.profile.duration)
+        with np.errstate(over="ignore", invalid="ignore"):
+            moved = self.joints + execution.profile.displacement(t0, t1)
+            velocities = execution.profile.velocity(t1)
+        if np.all(np.isfinite(moved)) and np.all(np.isfinite(velocities)):
+            self.joints, names = clamp_joints(self.robot, moved)
+            self.velocities = velocities
+            execution.elapsed = t1
+            self._state_time = execution.start + round(t1 * NS)
+            self._report_clamps(execution, names)
+            if t1 >= execution.profile.duration:
+                self._finish(execution)
+        else:
+            self._stop(execution, f"the integration left the finite range at t = {t1:.3f} s; "
+                       "holding the last finite state")
+
+    def _now(self) -> int:
+        return self.get_clock().now().nanoseconds
 
     def _report_clamps(self, execution: Execution, names: list[str]) -> None:
         new = [name for name in names if name not in execution.clamped]

@@ -11,7 +11,8 @@ Usage::
     result3 = planner.solve(problem, callback=on_iteration, time_limit=0.5)
 
 ``Planner.solve(problem, warm_start=None, callback=None, time_limit=None) -> PlanResult`` never
-raises for a bad request: it returns status INVALID_REQUEST with the reason. The callback receives
+raises for a bad request: it returns status INVALID_REQUEST with the reason. A warm start from
+another y(0) is moved to the problem's (``warm.py``: streaming replanning). The callback receives
 a :class:`SolveProgress` after every IPOPT iteration; returning True (or PlanStatus.CANCELLED)
 stops the solve with CANCELLED, returning PlanStatus.PREEMPTED stops it with PREEMPTED.
 
@@ -60,6 +61,7 @@ from .problem import (InvalidProblem, OrientationMode, PlanProblem, TerminalMode
 from .result import PlanResult, PlanStatus, SolverState
 from .solver import Budget, BuiltNlp, PlannerOptions
 from .verification import PlanVerifier, can_snap, tangent_error
+from .warm import moved_warm_start
 
 
 class Planner:
@@ -109,7 +111,7 @@ class Planner:
                 return collision
             limit = self._time_limit(time_limit)
             built = self.built_nlp(problem)
-            state = self._warm_state(warm_start, built)
+            state = self._warm_state(warm_start, built, problem, initial)
         except InvalidProblem as exc:
             return _rejected(problem, exc)
         budget = Budget(limit, time.perf_counter() + limit)   # the limit covers solving, not builds
@@ -199,7 +201,8 @@ class Planner:
                     f"the cone of half angle {np.degrees(problem.cone_half_angle):.3f} deg (16)")
         return initial
 
-    def _warm_state(self, warm_start, built: BuiltNlp) -> SolverState | None:
+    def _warm_state(self, warm_start, built: BuiltNlp, problem, initial) -> SolverState | None:
+        """The warm start's state, moved to the problem's y(0) if it started elsewhere (warm.py)."""
         if warm_start is None:
             return None
         state = getattr(warm_start, "solver_state", None)
@@ -209,7 +212,7 @@ class Planner:
             raise InvalidProblem(f"warm_start: result of another NLP (m, J2 measure, terminal mode) = "
                                  f"{state.key}, "
                                  f"this request needs {built.key} (of this planner's robot)")
-        return state
+        return moved_warm_start(self, built, problem, initial, state, warm_start)
 
     def _arguments(self, built: BuiltNlp, problem: PlanProblem, obstacles=None) -> dict:
         """p and the bounds; ``obstacles`` (avoidance.ObstacleRows) for an NLP with clearance rows."""
