@@ -225,12 +225,16 @@ def test_the_sim_passes_through_every_planned_point(ros):
     assert np.abs(np.diff(intervals, axis=0)).max() > 1e-3, "rates constant: the test shows nothing"
 
     graph.wait_for_state(ExecutionStatus.STATE_SUCCEEDED)
-    steps = graph.sim.steps
-    for k, t_k in enumerate(np.linspace(0.0, DURATION, INTERVALS + 1)[1:], start=1):
-        elapsed, joints = min(steps, key=lambda step: abs(step[0] - t_k))
-        assert abs(elapsed - t_k) < 1e-9, (k, elapsed)   # the sim's steps land on the nodes
-        np.testing.assert_allclose(joints, planned[k], atol=INTEGRATION_TOLERANCE, rtol=0,
-                                   err_msg=f"node {k}")
+    # The sim integrates to the clock in whole steps (a late timer catches up, skipping steps):
+    # every step's state must be on the planned piecewise-linear y(t), which passes through the
+    # nodes; the last step lands on the end.
+    nodes = np.linspace(0.0, DURATION, INTERVALS + 1)
+    for elapsed, joints in graph.sim.steps:
+        expected = [np.interp(elapsed, nodes, planned[:, j]) for j in range(planned.shape[1])]
+        np.testing.assert_allclose(joints, expected, atol=INTEGRATION_TOLERANCE, rtol=0,
+                                   err_msg=f"t = {elapsed}")
+    elapsed = np.array([step[0] for step in graph.sim.steps])
+    assert elapsed[-1] == DURATION and len(np.unique(np.digitize(elapsed, nodes))) >= INTERVALS
 
 
 # The README's QoS of the planner's latched outputs, written out here (not nodes/topics.QOS).

@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from builtin_interfaces.msg import Time
+from trajectory_msgs.msg import JointTrajectory
 
 NS = 1_000_000_000
-KEPT_TRAJECTORIES = 4   # CommandedMotion: the latest trajectories it integrates over
 
 
 @dataclass
@@ -96,21 +96,34 @@ def stamp_ns(stamp: Time) -> int:
     return stamp.sec * NS + stamp.nanosec
 
 
+def ns_stamp(t: int) -> Time:
+    return Time(sec=t // NS, nanosec=t % NS)
+
+
+def trajectory_profile(msg: JointTrajectory) -> VelocityProfile:
+    """The velocity profile of a JointTrajectory whose joints are in the joint convention's order."""
+    return VelocityProfile(np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec
+                                     for p in msg.points]),
+                           np.array([p.velocities for p in msg.points], float))
+
+
 class CommandedMotion:
-    """The joint velocities that the latest trajectories command over time, replaced as sim_node
-    replaces them (module docstring): :meth:`add` each trajectory with its start [ns],
-    :meth:`displacement` integrates the commanded velocity between two clock times (0 outside the
-    trajectories). Keeps the latest KEPT_TRAJECTORIES."""
+    """The joint velocities that the trajectories command over time, replaced as sim_node replaces
+    them (module docstring): :meth:`add` each trajectory with its start [ns], :meth:`displacement`
+    integrates the commanded velocity between two clock times (0 outside the trajectories). Times
+    asked for must not decrease: a trajectory replaced before the last time asked is dropped."""
 
     def __init__(self):
         self._entries: list[tuple[int, VelocityProfile]] = []
 
     def add(self, start: int, profile: VelocityProfile) -> None:
-        self._entries = [entry for entry in self._entries if entry[0] < start][-KEPT_TRAJECTORIES + 1:]
+        self._entries = [entry for entry in self._entries if entry[0] < start]
         self._entries.append((start, profile))
 
     def displacement(self, t0: int, t1: int, width: int) -> np.ndarray:
         """int_{t0}^{t1} of the commanded joint velocity (``width`` joints; t0 <= t1, ns)."""
+        while len(self._entries) > 1 and self._entries[1][0] <= t0:
+            self._entries.pop(0)
         total = np.zeros(width)
         ends = [start for start, _ in self._entries[1:]] + [math.inf]
         for (start, profile), end in zip(self._entries, ends):

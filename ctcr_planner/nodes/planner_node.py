@@ -59,7 +59,6 @@ from visualization_msgs.msg import MarkerArray
 
 from ctcr_planner.model import load_robot
 from ctcr_planner.model.ftl import check_follow_the_leader
-from ctcr_planner.model.joints import joints_to_controls, order_by_name
 from ctcr_planner.msg import PlanProgress, PlanRequest
 from ctcr_planner.msg import PlanResult as PlanResultMsg
 from ctcr_planner.ocp import InvalidProblem, PlanResult, PlanStatus
@@ -74,11 +73,11 @@ from .plan_action import Caller, PlanActionServer, ServiceCaller
 from .obstacles import ObstacleInput
 from .plan_messages import position_array, problem_from_request
 from .planner_parameters import (PARAMETERS, TERMINAL_MODES, check_request_fields, path_request,
-                                 request_from_parameters)
+                                 request_from_parameters, streamed_request)
 from .planner_queue import NO_CALLER, SHUTTING_DOWN, PlanJob, PlanQueue
+from .robot_state import AwaitingState, RobotStateInput
 from .topics import COMPUTE_PLAN_SERVICE, PLAN_ACTION, QOS
 
-STATE_POLL_PERIOD = 0.05         # s: how often a request waiting for the first state is checked
 WORKER_STOP_TIMEOUT = 30.0       # s: shutdown waits this long for a solve to stop
 RESULT_DELIVERY_TIMEOUT = 2.0    # s: and this long for the subscribers to acknowledge the results
 
@@ -99,7 +98,7 @@ INTERFACES = (
 )
 
 
-class PlannerBase(PlanQueue):
+class PlannerBase(RobotStateInput, PlanQueue):
     """The planner of planner_node and planner_lifecycle_node, mixed into an rclpy Node or
     LifecycleNode: :meth:`_init_planner`, the robot (:meth:`_load_robot`), the parameters, then
     :meth:`_open` creates the interfaces and the worker and :meth:`_close` answers and removes
@@ -112,11 +111,8 @@ class PlannerBase(PlanQueue):
         self.robot = None
         declare_parameters(self, PARAMETERS[:1])
         self._init_queue()
-        self._joint_controls: np.ndarray | None = None
-        self._joint_received = 0.0   # time.monotonic() when _joint_controls came
+        self._init_state()
         self._ids = itertools.count(1)
-        self._awaiting: tuple[PlanRequest, PlanJob] | None = None   # waits for the first state
-        self._state_timer = None
         self._refusal: str | None = None
         self._removals: list = []   # what removes each interface of _open
 
@@ -185,22 +181,11 @@ class PlannerBase(PlanQueue):
 
     # ---- inputs ----------------------------------------------------------------------------------
 
-    def _on_joint_state(self, msg: JointState) -> None:
-        try:
-            joints = order_by_name(msg.name, msg.position, self.n_tubes)
-            if not np.all(np.isfinite(joints)):
-                raise ValueError(f"non-finite positions {joints.tolist()}")
-        except ValueError as exc:
-            self.get_logger().warning(f"joint_states ignored: {exc}", throttle_duration_sec=5.0)
-            return
-        self._joint_controls = joints_to_controls(joints, self.n_tubes)
-        self._joint_received = time.monotonic()
-        if self._awaiting is not None:
-            self._retry_awaiting()
-
     def _on_target_pose(self, msg: PoseStamped) -> None:
-        self._handle("target_pose", lambda: request_from_parameters(self._parameter, msg.header,
-                                                                  msg.pose))
+        streaming = self._parameter("streaming")
+        make = streamed_request if streaming else request_from_parameters
+        self._handle("target_pose", lambda: make(self._parameter, msg.header, msg.pose),
+                     streaming=streaming)
 
     def _on_target_path(self, msg: Path) -> None:
         self._handle("target_path", lambda: path_request(self._parameter, msg))
@@ -221,10 +206,13 @@ class PlannerBase(PlanQueue):
 
     # ---- requests --------------------------------------------------------------------------------
 
-    def _handle(self, source: str, make_request, caller: Caller = NO_CALLER) -> None:
-        """Build a request, then check it (:meth:`_accept`); refused while ``_refusal`` is set."""
+    def _handle(self, source: str, make_request, caller: Caller = NO_CALLER,
+                streaming: bool = False) -> None:
+        """Build a request, then check it (:meth:`_accept`); refused while ``_refusal`` is set.
+        ``streaming``: a streamed target (:mod:`.planner_queue`, Streaming)."""
         received = time.monotonic()
         unsolved = self._unsolved_job(f"plan-{next(self._ids)}", received, caller)
+        unsolved.streaming = streaming
         try:
             request = make_request()
             unsolved.request_id = request.request_id or unsolved.request_id
@@ -233,7 +221,7 @@ class PlannerBase(PlanQueue):
         except InvalidProblem as exc:
             self._reject(unsolved, exc)
             return
-        self.get_logger().info(
+        (self.get_logger().debug if streaming else self.get_logger().info)(
             f"request {unsolved.request_id} from {source}: target "
             f"{np.round(position_array(request.target_position), 4).tolist()} m, "
             f"{len(request.path.poses)} path poses")
@@ -245,13 +233,13 @@ class PlannerBase(PlanQueue):
         reception), keep it until that state arrives."""
         try:
             job = self._job(request, unsolved.request_id, unsolved.received)
-        except _AwaitingState:
+        except AwaitingState:
             self._await_state(request, unsolved)
             return
         except InvalidProblem as exc:
             self._reject(unsolved, exc)
             return
-        job.caller = unsolved.caller
+        job.caller, job.streaming = unsolved.caller, unsolved.streaming
         self._preempt_awaiting(job.request_id)
         self._submit(job)
 
@@ -262,46 +250,6 @@ class PlannerBase(PlanQueue):
     def _reject(self, unsolved: PlanJob, exc: InvalidProblem) -> None:
         self._answer(unsolved, PlanResult(PlanStatus.INVALID_REQUEST, str(exc),
                                           request_id=unsolved.request_id))
-
-    # ---- requests that wait for the robot's state ---------------------------------------------------
-
-    def _await_state(self, request: PlanRequest, unsolved: PlanJob) -> None:
-        """Keep ``request`` until the first joint_states (one at a time: a newer request replaces
-        it, answered PREEMPTED); retried on every joint state and every STATE_POLL_PERIOD."""
-        self._preempt_awaiting(unsolved.request_id)
-        self._awaiting = (request, unsolved)
-        self.get_logger().info(f"request {unsolved.request_id}: waiting up to "
-                               f"{self._parameter('state_timeout'):g} s for the first joint_states")
-        if self._state_timer is None:
-            self._state_timer = self.create_timer(STATE_POLL_PERIOD, self._retry_awaiting)
-
-    def _preempt_awaiting(self, request_id: str) -> None:
-        if self._awaiting is not None:
-            replaced, self._awaiting = self._awaiting[1], None
-            self._answer(replaced, PlanResult(
-                PlanStatus.PREEMPTED, f"preempted by {request_id} while waiting for the first "
-                "joint_states", request_id=replaced.request_id))
-
-    def _retry_awaiting(self) -> None:
-        """Check the waiting request again: planned once a state is there, rejected once
-        state_timeout has passed; the poll timer goes when nothing waits."""
-        if self._awaiting is not None:
-            request, unsolved = self._awaiting
-            waited = time.monotonic() - unsolved.received
-            if self._current_state() is not None or waited >= self._parameter("state_timeout"):
-                self._awaiting = None
-                self._accept(request, unsolved)
-        if self._awaiting is None and self._state_timer is not None:
-            self.destroy_timer(self._state_timer)
-            self._state_timer = None
-
-    def _current_state(self) -> np.ndarray | None:
-        """The latest joint state (as controls), None before the first or once it is older than
-        state_max_age (a sim that was killed: a restarted one starts elsewhere)."""
-        max_age = self._parameter("state_max_age")
-        if max_age and time.monotonic() - self._joint_received > max_age:
-            return None
-        return self._joint_controls
 
     def _job(self, request: PlanRequest, request_id: str, received: float) -> PlanJob:
         """The validated job of a request; raises InvalidProblem with the reason."""
@@ -319,7 +267,7 @@ class PlannerBase(PlanQueue):
         if len(request.initial_controls) == 0 and state is None:
             timeout = self._parameter("state_timeout")
             if time.monotonic() - received < timeout:
-                raise _AwaitingState()
+                raise AwaitingState()
             raise InvalidProblem(f"no initial condition: no joint_states within state_timeout = "
                                  f"{timeout:g} s and the request gives no initial_controls")
         problem = problem_from_request(
@@ -387,11 +335,6 @@ class PlannerNode(PlannerBase, Node):
         has stopped (run_node does), while the context is valid."""
         self._close(SHUTTING_DOWN)
         super().destroy_node()
-
-
-class _AwaitingState(Exception):
-    """The request needs the robot's state, none has arrived yet, and state_timeout has not
-    passed since its reception (planner_node keeps it)."""
 
 
 def main(args=None) -> int:

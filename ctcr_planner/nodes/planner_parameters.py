@@ -57,6 +57,17 @@ PARAMETERS = (
     ParamSpec("trajectory_duration", 5.0,
               "duration of the published trajectory: time_from_start = t * duration [s]",
               (0.01, 3600.0)),
+    ParamSpec("streaming", False,
+              "streaming replanning of target_pose (teleoperation, moving targets): a new target "
+              "waits for the running solve instead of preempting it (the latest queued wins); "
+              "each plan is warm-started from the previous one and starts where the robot will "
+              "be streaming_lookahead after its solve started"),
+    ParamSpec("streaming_intervals", 2, "m of a streamed plan", (1, MAX_INTERVALS)),
+    ParamSpec("streaming_time_limit", 0.1, "wall-clock limit of a streamed plan [s]",
+              (0.01, 3600.0)),
+    ParamSpec("streaming_lookahead", 0.1,
+              "a streamed trajectory starts (header.stamp) this long after its solve started [s], "
+              "from the state predicted then", (0.0, 10.0)),
     ParamSpec("reference_controls", [],
               "follow-the-leader reference y_FTL = [L (m), theta (rad)] of J2 (13); empty: per "
               "request, the follow-the-leader configuration that reaches the target"),
@@ -117,6 +128,14 @@ def request_from_parameters(parameter, header: Header, target_pose) -> PlanReque
     if mode == OrientationMode.TANGENT:
         tangent = z_axis("target orientation", target_pose.orientation)
         request.target_tangent = Vector3(x=tangent[0], y=tangent[1], z=tangent[2])
+    return request
+
+
+def streamed_request(parameter, header: Header, target_pose) -> PlanRequest:
+    """The PlanRequest of a target_pose in streaming mode: m and the time limit of streaming."""
+    request = request_from_parameters(parameter, header, target_pose)
+    request.intervals = parameter("streaming_intervals")
+    request.time_limit = parameter("streaming_time_limit")
     return request
 
 

@@ -15,6 +15,7 @@ to 200); the cached planners hold at most 4 and the process-wide cache keeps the
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from dataclasses import dataclass
@@ -24,6 +25,7 @@ from std_msgs.msg import Header
 
 from ctcr_planner.ocp import Planner, PlanProblem, PlanResult, PlanStatus
 
+from .execution import NS, ns_stamp, stamp_ns, trajectory_profile
 from .markers import plan_markers
 from .plan_action import Caller
 from .plan_messages import progress_message, result_message, result_summary, trajectory_message
@@ -47,6 +49,8 @@ class PlanJob:
     caller: Caller = NO_CALLER                  # who waits for it besides plan_result
     stop: tuple[PlanStatus, str] | None = None  # set (under the node's lock) to stop its solve
     answered: bool = False
+    streaming: bool = False                     # a streamed target (module docstring)
+    trajectory_start: int | None = None         # [ns] a streamed trajectory's header.stamp
 
 
 class PlanQueue:
@@ -61,13 +65,16 @@ class PlanQueue:
         self._running: PlanJob | None = None
         self._closing = False
         self.solver_ready = threading.Event()   # set once the default solver was built
+        self._streamed_plan: PlanResult | None = None   # the warm start of the next streamed job
 
     def _submit(self, job: PlanJob) -> None:
         """Queue ``job``; a queued job is answered PREEMPTED, a running one is asked to stop."""
         with self._lock:
             dropped, self._pending = self._pending, job
-            if self._running is not None and self._running.stop is None:
-                self._running.stop = (PlanStatus.PREEMPTED, f"preempted by {job.request_id}")
+            running = self._running
+            if (running is not None and running.stop is None
+                    and not (job.streaming and running.streaming)):
+                running.stop = (PlanStatus.PREEMPTED, f"preempted by {job.request_id}")
             self._lock.notify()
         if dropped is not None:
             self._answer(dropped, PlanResult(PlanStatus.PREEMPTED, f"preempted by {job.request_id} "
@@ -118,36 +125,42 @@ class PlanQueue:
             self._answer(job, result)
 
     def _prebuild(self) -> bool:
-        """Build the solver of the default configuration (parameters intervals, volume_measure)
-        so that the first request does not pay for it; requests wait in the queue meanwhile.
-        False (logged) if it failed: a request then builds and reports it."""
-        intervals = self._parameter("intervals")
+        """Build the solvers of the default configuration (parameters intervals, volume_measure;
+        with streaming also streaming_intervals) so that the first request does not pay for it;
+        requests wait in the queue meanwhile. False (logged) if it failed: a request then builds
+        and reports it."""
         measure = VOLUME_MEASURES[self._parameter("volume_measure")]
         start = time.monotonic()
         try:
-            self._planner(intervals).built_nlp(PlanProblem(
-                np.zeros(2 * self.n_tubes), np.zeros(3), volume_measure=measure,
-                terminal_mode=TERMINAL_MODES[self._parameter("terminal_mode")]))
+            for intervals in sorted(self._default_intervals()):
+                self._planner(intervals).built_nlp(PlanProblem(
+                    np.zeros(2 * self.n_tubes), np.zeros(3), volume_measure=measure,
+                    terminal_mode=TERMINAL_MODES[self._parameter("terminal_mode")]))
         except Exception as exc:  # noqa: BLE001 -- a request then builds (and reports) it
             self.get_logger().error(f"building the default solver failed: {exc!r}")
             self.diagnostics.solver = "failed"
             return False
         else:
             self.diagnostics.solver = "ready"
-            self.get_logger().info(f"solver ready (m = {intervals}, {measure.name.lower()}) in "
-                                   f"{time.monotonic() - start:.2f} s")
+            self.get_logger().info(f"solver ready (m = {sorted(self._default_intervals())}, "
+                                   f"{measure.name.lower()}) in {time.monotonic() - start:.2f} s")
             return True
         finally:
             self.solver_ready.set()
 
+    def _default_intervals(self) -> set[int]:
+        """The m of the prebuilt, always cached solvers: intervals (and streaming_intervals)."""
+        streaming = {self._parameter("streaming_intervals")} if self._parameter("streaming") else set()
+        return {self._parameter("intervals")} | streaming
+
     def _planner(self, intervals: int) -> Planner:
         """The Planner of m = ``intervals`` (worker thread only). The cache keeps the default m's
-        planner (parameter intervals, prebuilt) and the last one used: each holds NLPs of tens of
-        MB, and m may be anything up to MAX_INTERVALS."""
+        planners (:meth:`_default_intervals`, prebuilt) and the last one used: each holds NLPs of
+        tens of MB, and m may be anything up to MAX_INTERVALS."""
         planner = self._planners.get(intervals)
         if planner is None:
             planner = Planner(self.robot, intervals=intervals, share_builds=True)
-        keep = {self._parameter("intervals"), intervals}
+        keep = self._default_intervals() | {intervals}
         self._planners = {m: p for m, p in self._planners.items() if m in keep}
         self._planners[intervals] = planner
         return planner
@@ -162,17 +175,36 @@ class PlanQueue:
             return job.stop[0] if job.stop else None
 
         try:
-            result = self._planner(job.intervals).solve(job.problem, callback=on_iteration,
+            warm_start = self._stream(job) if job.streaming else None
+            result = self._planner(job.intervals).solve(job.problem, warm_start=warm_start,
+                                                        callback=on_iteration,
                                                         time_limit=job.time_limit)
         except Exception as exc:  # noqa: BLE001 -- a planner bug must not kill the worker
             self.get_logger().error(f"request {job.request_id}: planner raised {exc!r}")
             return PlanResult(PlanStatus.SOLVER_ERROR, f"planner raised {exc!r}",
                               request_id=job.request_id)
+        if job.streaming and result.status.has_plan:
+            self._streamed_plan = result
         if job.stop is not None and result.status == job.stop[0]:
             result.message = job.stop[1]
         elif result.status == PlanStatus.CANCELLED:
             result.message = f"cancelled: {SHUTTING_DOWN}"
         return result
+
+    def _stream(self, job: PlanJob) -> PlanResult | None:
+        """A streamed job starts where the robot will be streaming_lookahead from now, when its
+        trajectory takes over (its header.stamp); its warm start is the previous streamed plan,
+        if of the same NLP (none among obstacles, whose rows differ from solve to solve)."""
+        start = (self.get_clock().now().nanoseconds
+                 + round(NS * self._parameter("streaming_lookahead")))
+        job.trajectory_start = start
+        job.problem = dataclasses.replace(job.problem,
+                                          initial_controls=self._predicted_controls(start))
+        previous = self._streamed_plan
+        if previous is None or previous.solver_state is None or job.problem.obstacles:
+            return None
+        built = self._planner(job.intervals).built_nlp(job.problem)
+        return previous if previous.solver_state.key == built.key else None
 
     # ---- outputs (any thread) ---------------------------------------------------------------------------------
 
@@ -186,7 +218,13 @@ class PlanQueue:
         message = result_message(result, header, self.n_tubes)
         self.get_logger().info(f"request {job.request_id}: {result_summary(message)}")
         if result.status.has_plan:
-            self._trajectory_pub.publish(trajectory_message(result, header, self.n_tubes, job.duration))
+            now = stamp_ns(header.stamp)
+            start = job.trajectory_start or now   # streamed: the future start (_stream)
+            trajectory = trajectory_message(result, Header(stamp=ns_stamp(start),
+                                                           frame_id=job.frame_id),
+                                            self.n_tubes, job.duration)
+            self._trajectory_pub.publish(trajectory)
+            self.commanded.add(max(start, now), trajectory_profile(trajectory))
             self._marker_pub.publish(plan_markers(header, result.backbones, self.n_tubes,
                                                   job.problem.target_position,
                                                   job.problem.path_positions))

@@ -57,7 +57,7 @@ from ctcr_planner.ocp.collision import backbone_clearance
 from .common import (DEFAULT_ROBOT_FILE, ParamSpec, declare_parameters, resolve_robot_file,
                      run_node, usage_text)
 from .diagnostics import Diagnostics, SimDiagnostics
-from .execution import NS, Execution, VelocityProfile, stamp_ns
+from .execution import NS, Execution, VelocityProfile, ns_stamp, stamp_ns
 from .markers import robot_markers
 from .obstacles import ObstacleInput
 from .topics import EXECUTED_TRAJECTORY_QOS, QOS
@@ -215,7 +215,7 @@ class SimNode(Node):
             steps = (now - execution.start) // self._step_ns
             self._advance(execution, max(steps * self.step, execution.elapsed))
         self._joint_pub.publish(JointState(
-            header=Header(stamp=Time(sec=self._state_time // NS, nanosec=self._state_time % NS),
+            header=Header(stamp=ns_stamp(self._state_time),
                           frame_id=self.frame_id),
             name=joint_names(self.n_tubes), position=self.joints.tolist(),
             velocity=self.velocities.tolist()))

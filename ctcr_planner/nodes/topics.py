@@ -45,8 +45,10 @@ QOS = {
 RECORDING_STATUS_TOPIC = "~/status"
 
 # sim_node must not execute a stale plan when it starts: it subscribes the latched trajectory
-# topic volatile (a volatile subscription matches a transient_local publisher).
-EXECUTED_TRAJECTORY_QOS = _profile(1)
+# topic volatile (a volatile subscription matches a transient_local publisher). Depth 10: it takes
+# every trajectory of a stream (streaming mode sends one per solve), since one that starts earlier
+# than the next runs until that one starts, as the planner predicts.
+EXECUTED_TRAJECTORY_QOS = _profile(10)
 
 COMPUTE_PLAN_SERVICE = "compute_plan"
 PLAN_ACTION = "plan"
