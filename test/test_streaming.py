@@ -65,7 +65,7 @@ class Commanded:
         """int_a^b of the commanded velocity [ns], piece by piece between its breakpoints."""
         breaks = {a, b}
         for start, times, _, _ in self.items:
-            breaks.update(t for t in (start + np.round(times * NS)).astype(int) if a < t < b)
+            breaks.update(t for t in (start + int(round(tk * NS)) for tk in times) if a < t < b)
         points = sorted(breaks)
         return sum((self.velocity(t0) * (t1 - t0) / NS for t0, t1 in zip(points, points[1:])),
                    np.zeros(len(NAMES)))

@@ -9,8 +9,8 @@ of the robot YAML (a clamp is logged and reported). A trajectory starts at its `
 (zero or passed: on arrival) and replaces the one executing then, as ros2_control's
 joint_trajectory_controller does (:mod:`.execution`); the state is continuous across it, and the
 velocity jump that the two trajectories command is reported in its EXECUTING status.
-``joint_states`` are stamped with the time of the state (the integration runs in whole steps of
-each trajectory's own time, so it lands on the points' times).
+The integration follows the clock (each step to the time of the tick, exactly for the
+piecewise-constant velocities), and ``joint_states`` are stamped with the time of the state.
 
 Velocity command: piecewise constant (zero-order hold): each point's velocity holds from its
 time until the next point's (the first point's also before it), integrated exactly over every
@@ -112,7 +112,6 @@ class SimNode(Node):
         self.velocities = np.zeros(2 * self.n_tubes)
         self.execution: Execution | None = None
         self._queued: list[Execution] = []   # trajectories waiting for their start, in order
-        self._step_ns = round(NS * self.step)
         self._state_time = self._now()        # [ns] the time of the joint state held
         self._backbone = None   # the equilibrium followed to the joint state (continuation)
         self.obstacles = ObstacleInput(self, lambda: self.frame_id)
@@ -204,16 +203,13 @@ class SimNode(Node):
         self._publish_status(ExecutionStatus.STATE_EXECUTING, message, trajectory)
 
     def _integrate(self) -> None:
-        """Start what is due, integrate the execution to the clock (whole steps of its own time,
-        so that its steps land on its points' times), then joint_states stamped with the time of
-        the state."""
+        """Start what is due, integrate the execution to the clock, then joint_states stamped
+        with the time of the state."""
         now = self._now()
         self._start_due(now)
         self._state_time = now
-        execution = self.execution
-        if execution is not None:
-            steps = (now - execution.start) // self._step_ns
-            self._advance(execution, max(steps * self.step, execution.elapsed))
+        if self.execution is not None:
+            self._advance(self.execution, (now - self.execution.start) / NS)
         self._joint_pub.publish(JointState(
             header=Header(stamp=ns_stamp(self._state_time),
                           frame_id=self.frame_id),
