@@ -10,6 +10,8 @@ before its start; the time limit is one no load reaches. Run once per module (xd
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from conftest import make_harness
@@ -23,6 +25,9 @@ from ctcr_planner.msg import ExecutionStatus, PlanResult
 from ctcr_planner.nodes.common import resolve_robot_file
 from ctcr_planner.nodes.sim_node import PAPER_INITIAL_CONTROLS
 from ctcr_planner.nodes.topics import EXECUTED_TRAJECTORY_QOS
+from ctcr_planner.ocp import Planner, PlanProblem, PlanStatus, TerminalMode, Weights
+from ctcr_planner.ocp.problem import NAVIGATION_DISTANCE_SMOOTHING, validate_problem
+from ctcr_planner.ocp.warm import moved_warm_start
 
 pytestmark = pytest.mark.xdist_group("streaming")
 
@@ -103,9 +108,10 @@ def streamed():
         planned = sum(r.status == PlanResult.STATUS_SUCCEEDED for r in results)
         assert ros.spin_until(lambda: len(graph.trajectories) >= planned)
         last = graph.trajectories[-1]
+        final = (ExecutionStatus.STATE_SUCCEEDED, ExecutionStatus.STATE_ABORTED)
         assert ros.spin_until(lambda: any(
-            s.state == ExecutionStatus.STATE_SUCCEEDED and s.trajectory_stamp == last.header.stamp
-            for s in statuses), LOOKAHEAD + 30), [(s.state, s.message) for s in statuses[-3:]]
+            s.state in final and s.trajectory_stamp == last.header.stamp for s in statuses),
+            LOOKAHEAD + 30), [(s.state, s.message) for s in statuses[-3:]]
         ros.spin_for(0.1)
         yield graph, targets
     finally:
@@ -145,6 +151,10 @@ def test_every_trajectory_starts_at_the_sims_state_when_it_takes_over(streamed):
                                        atol=TOLERANCE, rtol=0)
     result_stamps = sorted(stamp(r) for r in graph.received["plan_result"])
     assert min(starts[:-1]) > result_stamps[0]   # stamped ahead: the lookahead
+    last = graph.trajectories[-1]   # started where the sim was, so it ends on its last point
+    end = [s for s in graph.received["execution_status"] if s.trajectory_stamp == last.header.stamp
+           and s.state != ExecutionStatus.STATE_EXECUTING]
+    assert end[-1].state == ExecutionStatus.STATE_SUCCEEDED, end[-1].message
 
 
 def test_the_sims_velocity_is_the_executing_trajectorys_across_replacements(streamed):
@@ -216,3 +226,28 @@ def test_the_sim_takes_a_trajectory_over_at_its_stamp_from_the_state_it_holds(ro
         [c.header.stamp] and "before its start" in later[0].message
     assert {s.trajectory_stamp.nanosec for s in later
             if s.state == ExecutionStatus.STATE_EXECUTING} == {d.header.stamp.nanosec}
+
+
+def test_a_warm_start_from_another_start_is_moved_to_it():
+    """ocp.warm: the earlier plan's point moved to the new y(0): the straight motion from y(0) to
+    the earlier end at the time nodes (written out here), the earlier multipliers kept; from the
+    same y(0) the earlier state itself."""
+    robot = load_robot(resolve_robot_file("robots/table1.yaml"))
+    planner = Planner(robot, intervals=2, share_builds=True)
+    reach = dict(length_unit=0.1, terminal_mode=TerminalMode.CONSTRAINT,
+                 distance_smoothing=NAVIGATION_DISTANCE_SMOOTHING)   # as planner_node
+    first = planner.solve(PlanProblem(np.array(PAPER_INITIAL_CONTROLS), circle_targets()[1],
+                                      Weights(400, 0, 50, 5), **reach))
+    assert first.status == PlanStatus.SUCCEEDED, first.message
+    moved_start = first.controls[1]
+    problem = validate_problem(PlanProblem(moved_start, circle_targets()[2], Weights(400, 0, 50, 5),
+                                           **reach), robot, 2)
+    built = planner.built_nlp(problem)
+    state = moved_warm_start(planner, built, problem, planner.model.solve(moved_start),
+                             first.solver_state, first)
+    Y = built.ocp.variables.unpack(state.w)[0]
+    expected = moved_start[:, None] + np.array([0.0, 0.5, 1.0]) * (first.controls[-1] - moved_start)[:, None]
+    np.testing.assert_allclose(Y, expected, atol=1e-12)
+    assert state.lam_g is first.solver_state.lam_g and state.key == first.solver_state.key
+    same = validate_problem(dataclasses.replace(problem, initial_controls=first.controls[0]), robot, 2)
+    assert moved_warm_start(planner, built, same, None, first.solver_state, first) is first.solver_state
