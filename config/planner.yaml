@@ -17,8 +17,8 @@
     trajectory_duration: 5.0
     streaming: false                      # streaming replanning of target_pose (README, Streaming)
     streaming_intervals: 2                # m of a streamed plan
-    streaming_time_limit: 0.1             # [s] per streamed plan
-    streaming_lookahead: 0.1              # [s] a streamed trajectory starts this long after its solve
+    streaming_time_limit: 0.2             # [s] per streamed plan
+    streaming_lookahead: 0.2              # [s] a streamed trajectory starts this long after its solve
     # reference_controls: y_FTL of J2 (13), [L (m), theta (rad)]; unset: per request, the
     # follow-the-leader configuration that reaches the target. Paper 6.1's:
     # reference_controls: [0.04, 0.06, 0.05, 0.5, 3.641592653589793, 3.641592653589793]

@@ -63,9 +63,9 @@ PARAMETERS = (
               "each plan is warm-started from the previous one and starts where the robot will "
               "be streaming_lookahead after its solve started"),
     ParamSpec("streaming_intervals", 2, "m of a streamed plan", (1, MAX_INTERVALS)),
-    ParamSpec("streaming_time_limit", 0.1, "wall-clock limit of a streamed plan [s]",
+    ParamSpec("streaming_time_limit", 0.2, "wall-clock limit of a streamed plan [s]",
               (0.01, 3600.0)),
-    ParamSpec("streaming_lookahead", 0.1,
+    ParamSpec("streaming_lookahead", 0.2,
               "a streamed trajectory starts (header.stamp) this long after its solve started [s], "
               "from the state predicted then", (0.0, 10.0)),
     ParamSpec("reference_controls", [],

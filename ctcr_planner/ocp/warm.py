@@ -9,10 +9,10 @@ y(0)) towards the earlier plan's end, with the equilibria at the nodes
 (``Planner.interpolated_start``), and the earlier multipliers. For a target that moved a little
 the earlier end is near the new target, so no inverse kinematics is needed for the start.
 
-Measured on a target moving 0.31 mm per request (Table 1 robot, m = 2, reach mode; a 1 cm circle
-at 20 Hz, robot advancing 50 ms along each plan): CPU p50 36 ms, p95 42 ms, against 42.5 and 51 ms
-from the inverse-kinematics start of a cold solve and 44 ms p50 with the earlier point unmoved
-(bench/streaming.py --offline).
+Measured on a target moving 0.31 mm per request (Table 1 robot, reach mode; a 1 cm circle at
+20 Hz, the robot advancing 50 ms along each plan), CPU p50 / p95: m = 2 36 / 42 ms, against
+42.5 / 51 ms for a cold solve from the inverse kinematics; m = 4 51 / 56 ms against 55 / 64 ms,
+where the earlier point unmoved took 61 / 76 ms (README, Performance).
 """
 
 from __future__ import annotations
