@@ -98,7 +98,8 @@ class PlannerLifecycleNode(PlannerBase, LifecycleNode):
         """Forget the robot and the solvers (a configure loads and builds them again)."""
         self.robot = None
         self._planners = {}
-        self._joint_controls = None
+        self._init_state()   # the joint state and the trajectories it predicts from
+        self._streamed_plan = None
         self._refusal = INACTIVE
         self.solver_ready.clear()
 

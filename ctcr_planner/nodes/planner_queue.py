@@ -175,10 +175,9 @@ class PlanQueue:
             return job.stop[0] if job.stop else None
 
         try:
-            warm_start = self._stream(job) if job.streaming else None
-            result = self._planner(job.intervals).solve(job.problem, warm_start=warm_start,
-                                                        callback=on_iteration,
-                                                        time_limit=job.time_limit)
+            warm = {"warm_start": self._stream(job)} if job.streaming else {}
+            result = self._planner(job.intervals).solve(job.problem, callback=on_iteration,
+                                                        time_limit=job.time_limit, **warm)
         except Exception as exc:  # noqa: BLE001 -- a planner bug must not kill the worker
             self.get_logger().error(f"request {job.request_id}: planner raised {exc!r}")
             return PlanResult(PlanStatus.SOLVER_ERROR, f"planner raised {exc!r}",
