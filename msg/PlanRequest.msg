@@ -84,6 +84,11 @@ float64 orientation_tolerance
 # planner's default.
 float64 distance_smoothing
 # Clearance [m] the robot's surface (the outer radius of the outermost tube present) keeps from
-# every obstacle of the latest `obstacles` set at every time node and backbone point; 0: the
-# planner's default (its clearance parameter).
+# every obstacle of the scene at every time node and backbone point; 0: the planner's default
+# (its clearance parameter).
 float64 clearance
+# The scene of this request only (issue 21): if use_request_obstacles, the request is planned
+# around `obstacles` (validated like a set on the `obstacles` topic; an empty set: no obstacles)
+# instead of the latest set of the `obstacles` topic, which it leaves unchanged.
+bool use_request_obstacles
+ObstacleSet obstacles

@@ -11,12 +11,14 @@ from std_msgs.msg import Header
 from test_nodes import FRAME, Graph
 from visualization_msgs.msg import Marker, MarkerArray
 
+from ctcr_planner.model import shared_model
 from ctcr_planner.model.mesh import load_obj
 from ctcr_planner.model.primitives import Box, Capsule, Cylinder, Sphere
 from ctcr_planner.model.scene import Scene
 from ctcr_planner.msg import ExecutionStatus, ObstacleSet, PlanResult
 from ctcr_planner.nodes.obstacles import obstacle_message, scene_from_message
 from ctcr_planner.nodes.plan_messages import request_from_problem
+from ctcr_planner.nodes.sim_node import PAPER_INITIAL_CONTROLS
 from ctcr_planner.nodes.topics import QOS
 from ctcr_planner.ocp import InvalidProblem, PlanStatus
 from ctcr_planner.ocp.examples import find_example, load_example
@@ -103,6 +105,34 @@ def test_bad_obstacle_sets_make_requests_invalid_with_the_reason_until_a_good_on
     assert ros.spin_until(lambda: not _rejects(graph.planner, ""))
     graph.publish("plan_request", plan_request_6_1("good", time_limit=60.0))
     assert graph.next_result().status == PlanResult.STATUS_SUCCEEDED
+    _request_scenes_are_planned_around_and_validated(graph, plan_request_6_1)
+
+
+def _request_scenes_are_planned_around_and_validated(graph, plan_request_6_1):
+    """A request's own obstacles (use_request_obstacles) replace the topic's set for that request
+    only: a sphere on the start's backbone makes it COLLISION (start in contact, no solve), a bad
+    set INVALID_REQUEST; the topic's set (empty) still holds for the next request."""
+    start = shared_model(graph.planner.robot).solve(PAPER_INITIAL_CONTROLS)
+    middle = start.r[len(start.s) // 2]
+    touching = _set([_sphere(0.002)], [_pose_at(middle)])
+    for request_id, scene, status, reason in (
+            ("contact", touching, PlanResult.STATUS_COLLISION, "start configuration is in collision"),
+            ("bad", BAD_SETS[0][0], PlanResult.STATUS_INVALID_REQUEST, BAD_SETS[0][1])):
+        graph.publish("plan_request", plan_request_6_1(request_id, use_request_obstacles=True,
+                                                       obstacles=scene))
+        result = graph.next_result()
+        assert (result.request_id, result.status) == (request_id, status), result.message
+        assert reason in result.message
+    assert len(graph.planner.obstacles.current()) == 0   # the topic's set is unchanged
+    graph.publish("plan_request", plan_request_6_1("topic", obstacles=touching, time_limit=60.0))
+    assert graph.next_result().status == PlanResult.STATUS_SUCCEEDED   # the flag is off
+
+
+def _pose_at(point):
+    from geometry_msgs.msg import Pose
+    pose = Pose()
+    pose.position.x, pose.position.y, pose.position.z = (float(c) for c in point)
+    return pose
 
 
 def _rejects(planner, reason) -> bool:

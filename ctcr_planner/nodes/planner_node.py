@@ -71,7 +71,7 @@ from .common import (array_parameter, check_choice, declare_parameters, resolve_
 from .deferred_service import DeferredService, PendingCall
 from .diagnostics import Diagnostics, PlannerDiagnostics
 from .plan_action import Caller, PlanActionServer, ServiceCaller
-from .obstacles import ObstacleInput
+from .obstacles import ObstacleInput, scene_from_message
 from .plan_messages import position_array, problem_from_request
 from .planner_parameters import (PARAMETERS, TERMINAL_MODES, check_request_fields, path_request,
                                  request_from_parameters)
@@ -330,7 +330,9 @@ class PlannerBase(PlanQueue):
             terminal_mode=TERMINAL_MODES[self._parameter("terminal_mode")],
             orientation_tolerance=self._parameter("orientation_tolerance"),
             distance_smoothing=self._parameter("distance_smoothing"),
-            obstacles=self.obstacles.current(), clearance=self._parameter("clearance"))
+            obstacles=(scene_from_message(request.obstacles, frame)
+                       if request.use_request_obstacles else self.obstacles.current()),
+            clearance=self._parameter("clearance"))
         intervals = int(request.intervals) or self._parameter("intervals")
         problem = validate_problem(problem, self.robot, intervals)
         time_limit = request.time_limit or self._parameter("time_limit")
