@@ -26,6 +26,9 @@ import pytest
 from ctcr_planner.ros2_run import EXECUTABLES
 
 REPO = Path(__file__).resolve().parents[1]
+# s: a colcon build takes 60-120 s on 2 quiet cores; a clean-clone CI run under a load of 8-16
+# took over 300 s (a hang, not slowness, is what this guards against)
+COLCON_TIMEOUT = 540
 
 CHECK_INSTALL = textwrap.dedent("""
     import sys
@@ -59,7 +62,8 @@ def colcon_build(workspace: Path, *extra: str) -> subprocess.CompletedProcess:
         [colcon, "--log-base", str(workspace / "log"), "build", "--base-paths", str(REPO),
          "--build-base", str(workspace / "build"), "--install-base", str(workspace / "install"),
          *extra, "--cmake-args", "-DBUILD_TESTING=OFF"],
-        cwd=workspace, env=env, capture_output=True, text=True, timeout=300)
+        cwd=workspace, env=env, capture_output=True, text=True,
+        timeout=COLCON_TIMEOUT)
 
 
 def run_in_sourced_install(workspace: Path, script: str) -> subprocess.CompletedProcess:
