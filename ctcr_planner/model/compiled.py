@@ -89,17 +89,19 @@ def requested(compiled: bool | None) -> str:
 
 
 def evaluate(function: ca.Function, mode: str = "auto", interpreted: ca.Function | None = None,
-             directory: Path | None = None) -> tuple[ca.Function, Evaluation]:
+             directory: Path | None = None, options: dict | None = None
+             ) -> tuple[ca.Function, Evaluation]:
     """The Function to evaluate, and how, for the ``mode`` of :func:`requested`: ``function``'s
-    compiled library, or ``interpreted`` (default ``function``; a Function with the same results
-    that is faster in the VM) when not compiled."""
+    compiled library (loaded with ``options`` for ``casadi.external``), or ``interpreted``
+    (default ``function``; a Function with the same results that is faster in the VM) when not
+    compiled."""
     if mode not in ("compiled", "auto", "interpreted"):
         raise ValueError(f"unknown evaluation mode {mode!r}")
     interpreted = function if interpreted is None else interpreted
     if mode == "interpreted":
         return interpreted, Evaluation(False, f"{SWITCH}=0 or compiled=False")
     try:
-        return compile_function(function, directory)
+        return compile_function(function, directory, options)
     except (CompilationError, OSError) as exc:
         if mode == "compiled":
             raise CompilationError(str(exc)) from exc
@@ -142,19 +144,19 @@ def library_path(function: ca.Function, code: str, command: list[str],
     return Path(directory or cache_directory()) / f"{function.name()}-{key}.so"
 
 
-def compile_function(function: ca.Function,
-                     directory: Path | None = None) -> tuple[ca.Function, Evaluation]:
+def compile_function(function: ca.Function, directory: Path | None = None,
+                     options: dict | None = None) -> tuple[ca.Function, Evaluation]:
     """``function`` compiled: loaded from the cache if a valid library is there, else built."""
     command = compiler()
     code = generated_c(function)
     library = library_path(function, code, command, directory)
     library.parent.mkdir(parents=True, exist_ok=True)
     with _locked(library.with_suffix(".lock")):
-        loaded = _load_valid(function.name(), library)
+        loaded = _load_valid(function.name(), library, options)
         if loaded is not None:
             return loaded, Evaluation(True, str(library), cache_hit=True)
         seconds = _build(code, command, library)
-        loaded = _load_valid(function.name(), library)
+        loaded = _load_valid(function.name(), library, options)
     if loaded is None:
         raise CompilationError(f"{library}: the library just built does not load")
     log.info("%s: compiled in %.1f s into %s", function.name(), seconds, library)
@@ -175,7 +177,7 @@ def _record(library: Path) -> Path:
     return library.with_suffix(".sha256")
 
 
-def _load_valid(name: str, library: Path) -> ca.Function | None:
+def _load_valid(name: str, library: Path, options: dict | None = None) -> ca.Function | None:
     """The library's Function if its bytes match the sha256 recorded by its build and it loads."""
     try:
         recorded = _record(library).read_text().split()[0]
@@ -186,7 +188,7 @@ def _load_valid(name: str, library: Path) -> ca.Function | None:
         log.warning("%s does not match the sha256 recorded by its build: rebuilding it", library)
         return None
     try:
-        return ca.external(name, str(library))
+        return ca.external(name, str(library), options or {})
     except RuntimeError as exc:
         log.warning("%s does not load (%s): rebuilding it", library, exc)
         return None

@@ -87,13 +87,27 @@ class KinematicsModel:
     # ---- symbolic building blocks -------------------------------------------------------------
 
     def _residual_expr(self, X, y, p):
-        n, grid = self.n_tubes, self.grid
+        return self.residual_from_samples(X, y, self.sample_expressions(X, y, p))
+
+    def residual_from_samples(self, X, y, S):
+        """The residual g of the module docstring from the nodes X, the controls y and the states
+        S (nx x n_samples) at every sample of the intervals started at the nodes
+        (:meth:`sample_expressions`): the end of interval j is sample (j + 1) * substeps."""
+        n = self.n_tubes
         base = eq.base_conditions(y, n)
         g = [X[:base.shape[0], 0] - base]
-        for j, (k, L) in enumerate(grid.intervals_along(y)):
-            g.append(X[:, j + 1] - grid.interval(k)(X[:, j], L, p)[:, -1])
+        for j in range(self.n_nodes - 1):
+            g.append(X[:, j + 1] - S[:, (j + 1) * self.substeps])
         g.append(X[7 + (n - 1):, -1])
         return ca.vertcat(*g)
+
+    def sample_expressions(self, X, y, p=None):
+        """States (nx x n_samples) at node 0 and after every RK4 sub-step, each shooting interval
+        integrated from its node X_j (MX or SX)."""
+        p = self.params if p is None else p
+        grid = self.grid
+        return ca.horzcat(X[:, 0], *[grid.interval(k)(X[:, j], L, p)
+                                     for j, (k, L) in enumerate(grid.intervals_along(y))])
 
     def backbone_expressions(self, X, y, p=None) -> dict:
         """Backbone as CasADi expressions of the nodes X and controls y (MX or SX).
@@ -103,11 +117,11 @@ class KinematicsModel:
         eq. 2c at the tip), 'segment_ends' (1 x (N+1)). Samples: node 0 and every RK4 sub-step.
         Tip quantities are read from the last node, so they are linear in X (except d3).
         """
-        p = self.params if p is None else p
+        return self.backbone_from_samples(self.sample_expressions(X, y, p), X, y)
+
+    def backbone_from_samples(self, S, X, y) -> dict:
+        """:meth:`backbone_expressions` from the states S at the samples (nx x n_samples)."""
         n, grid = self.n_tubes, self.grid
-        states = [X[:, 0]] + [grid.interval(k)(X[:, j], L, p)
-                              for j, (k, L) in enumerate(grid.intervals_along(y))]
-        S = ca.horzcat(*states)
         q_tip = X[3:7, -1]
         return {
             "s": grid.sample_arclengths(y),

@@ -47,6 +47,7 @@ import numpy as np
 
 from ctcr_planner.model import FollowTheLeaderCurve, KinematicsModel
 
+from . import node_blocks
 from . import objectives as obj
 from .clearance import ClearanceSpec, point_count
 from .grid import trapezoid_weights
@@ -178,7 +179,7 @@ class TranscribedOcp:
 
     def __init__(self, model: KinematicsModel, intervals: int, volume_measure: VolumeMeasure,
                  terminal_constraint: bool = False, stability_rows: bool = False,
-                 clearance: ClearanceSpec | None = None):
+                 clearance: ClearanceSpec | None = None, compiled: str = "interpreted"):
         self.model = model
         self.clearance = clearance
         self.intervals = m = intervals
@@ -191,6 +192,7 @@ class TranscribedOcp:
         self.max_tube_lengths = model.robot.length_bounds()[1][n:]
 
         node = self._node_function()
+        self.blocks, self.evaluation = node_blocks.evaluated_blocks(self, node, compiled)
         interval = self._interval_function()
         # Issue 21: the clearance rows end each node's block; their own Functions (rows, Jacobian,
         # Hessian by the chain rule through the backbone points, clearance.py).
@@ -215,7 +217,8 @@ class TranscribedOcp:
         node_args = [Z, p_nodes, node_weights, p_global]
         interval_args = [Z[:, :-1], Z[:, 1:], V, p_global]
 
-        f_nodes, g_nodes, *report = node.map(m + 1)(*node_args)
+        f_nodes, g_nodes = self.blocks.values.map(m + 1)(*node_args)
+        report = node.map(m + 1)(*node_args)[2:]
         if self._clearance is not None:
             g_nodes = ca.vertcat(g_nodes, self._clearance[0].map(m + 1)(Z, p_global))
         f_intervals, *interval_report = interval.map(m)(*interval_args)
@@ -224,10 +227,10 @@ class TranscribedOcp:
         f = ca.sum2(f_nodes) + ca.sum2(f_intervals)
         self.nlp = {"x": w, "p": p, "f": f, "g": g}
 
-        grad = self._gradient(node, interval, node_args, interval_args)
-        jac = self._jacobian(node, node_args, rate_jacobian)
+        grad = self._gradient(interval, node_args, interval_args)
+        jac = self._jacobian(node_args, rate_jacobian)
         mu_nodes = ca.reshape(lam_g[:self.n_node_rows * (m + 1)], self.n_node_rows, m + 1)
-        hess = self._hessian(node, interval, node_args, interval_args, lam_f, mu_nodes)
+        hess = self._hessian(interval, node_args, interval_args, lam_f, mu_nodes)
         self.derivatives = {
             "grad_f": ca.Function("nlp_grad_f", [w, p], [f, grad], ["x", "p"], ["f", "grad_f_x"]),
             "jac_g": ca.Function("nlp_jac_g", [w, p], [g, jac], ["x", "p"], ["g", "jac_g_x"]),
@@ -267,19 +270,31 @@ class TranscribedOcp:
 
     # ---- stage functions (SX) --------------------------------------------------------------------
 
+    def node_symbols(self) -> list:
+        """SX symbols of a node's inputs: z_k, node parameters, (w_k, [k = m]), global parameters."""
+        return [ca.SX.sym("z", self.variables.nz), ca.SX.sym("p_node", self.parameters.n_node),
+                ca.SX.sym("node_weight", 2), ca.SX.sym("p_global", self.parameters.n_global)]
+
     def _node_function(self) -> ca.Function:
         """One time node t_k: (z_k, node parameters, (w_k, [k = m]), global parameters) ->
         (f_node, g_node, M1, w_k J1-integrand, w_k J2-inner, tip position, tip tangent)."""
         model, n = self.model, self.model.n_tubes
-        z = ca.SX.sym("z", self.variables.nz)
-        p_node = ca.SX.sym("p_node", self.parameters.n_node)
-        node_weight = ca.SX.sym("node_weight", 2)
-        p_global = ca.SX.sym("p_global", self.parameters.n_global)
+        z, p_node, node_weight, p_global = inputs = self.node_symbols()
+        y, X = z[:2 * n], ca.reshape(z[2 * n:], model.nx, model.n_nodes)
+        S = model.sample_expressions(X, y)
+        dets = model.jacobi_determinant_expressions(X, y) if self.stability_rows else None
+        outputs = self.node_outputs(y, X, S, dets, p_node, node_weight, p_global)
+        return ca.Function("ocp_node", inputs, ca.cse(outputs))
+
+    def node_outputs(self, y, X, S, dets, p_node, node_weight, p_global) -> list:
+        """[f_node, g_node, M1, w_k J1-integrand, w_k J2-inner, tip position, tip tangent] of one
+        node from its controls y, nodes X, the states S at the samples
+        (``KinematicsModel.sample_expressions``) and det G at the samples (stability rows)."""
+        model, n = self.model, self.model.n_tubes
         G = self.parameters.split_global(p_global)
         P = self.parameters.split_node(p_node)
-        y, X = z[:2 * n], ca.reshape(z[2 * n:], model.nx, model.n_nodes)
         unit = G["unit"]
-        backbone = model.backbone_expressions(X, y, model.params)
+        backbone = model.backbone_from_samples(S, X, y)
         tip_r, tip_q, tip_d3 = backbone["tip_position"], backbone["tip_quaternion"], backbone["tip_tangent"]
         M1 = obj.final_penalty(tip_r, tip_q, tip_d3, G["target_position"], G["target_quaternion"],
                                G["target_tangent"], G["quaternion_weight"], G["tangent_weight"], unit)
@@ -291,11 +306,11 @@ class TranscribedOcp:
             J2 = node_weight[0] * obj.ftl_deviation_inner(backbone["s"], backbone["r"], reference,
                                                           unit, G["distance_smoothing"])
         else:
-            J2 = ca.SX(0)
+            J2 = 0 * y[0]
         lam = G["weights"]
         f = node_weight[1] * lam[0] * M1 + lam[1] * J1 + lam[2] * J2
         A = model.robot.length_bounds()[0][n:]
-        g = [model.residual(X, y, model.params), ca.mtimes(ca.DM(A), y[:n]),
+        g = [model.residual_from_samples(X, y, S), ca.mtimes(ca.DM(A), y[:n]),
              obj.tangent_cone_margin(tip_d3, G["cone_axis"])]
         if self.terminal_constraint:
             g += [obj.position_penalty(tip_r, G["target_position"], unit),
@@ -303,11 +318,8 @@ class TranscribedOcp:
         if self.stability_rows:
             # Issue 16: det G(s_j) of the Jacobi criterion (model/stability.py) at the samples of
             # S_N..S_2, bound >= delta at t_1..t_m (Planner._bounds); exact derivatives by AD.
-            dets = model.jacobi_determinant_expressions(X, y, model.params)
             g.append(ca.vec(dets[:, :self.n_stability_rows]))
-        g = ca.vertcat(*g)
-        outputs = ca.cse([f, g, M1, J1, J2, tip_r, tip_d3])
-        return ca.Function("ocp_node", [z, p_node, node_weight, p_global], outputs)
+        return [f, ca.vertcat(*g), M1, J1, J2, tip_r, tip_d3]
 
     def _interval_function(self) -> ca.Function:
         """One interval [t_k, t_{k+1}]: (z_k, z_{k+1}, v_{k+1/2}, global parameters) ->
@@ -345,52 +357,43 @@ class TranscribedOcp:
                 vals += [1.0, -m, m]
         return ca.DM.triplet(rows, cols, ca.DM(vals), m * nc, L.size)
 
-    def _gradient(self, node, interval, node_args, interval_args):
+    def _gradient(self, interval, node_args, interval_args):
         """grad f: node gradients on z_k, interval gradients added to z_k, z_{k+1} and v_k."""
         nz, m = self.variables.nz, self.intervals
-        z = node.sx_in(0)
-        node_grad = ca.Function("ocp_node_grad", node.sx_in(),
-                                [ca.gradient(node(*node.sx_in())[0], z)])
         za, zb, v = interval.sx_in(0), interval.sx_in(1), interval.sx_in(2)
         f_int = interval(*interval.sx_in())[0]
         interval_grad = ca.Function("ocp_interval_grad", interval.sx_in(),
                                     [ca.gradient(f_int, za), ca.gradient(f_int, zb), ca.gradient(f_int, v)])
-        G = node_grad.map(m + 1)(*node_args)
+        G = self.blocks.gradient.map(m + 1)(*node_args)
         Ga, Gb, Gv = interval_grad.map(m)(*interval_args)
         zero = ca.MX(nz, 1)
         G = G + ca.horzcat(Ga, zero) + ca.horzcat(zero, Gb)
         return ca.vertcat(ca.vec(G), ca.vec(Gv))
 
-    def _jacobian(self, node, node_args, rate_jacobian):
+    def _jacobian(self, node_args, rate_jacobian):
         """Jacobian of g: block diagonal over the nodes, then the constant rate rows."""
         m, L = self.intervals, self.variables
-        node_jac = ca.Function("ocp_node_jac", node.sx_in(),
-                               [ca.jacobian(node(*node.sx_in())[1], node.sx_in(0))])
-        blocks = ca.horzsplit(node_jac.map(m + 1)(*node_args), L.nz)
+        blocks = ca.horzsplit(self.blocks.jacobian.map(m + 1)(*node_args), L.nz)
         if self._clearance is not None:
             rows = ca.horzsplit(self._clearance[1].map(m + 1)(node_args[0], node_args[3]), L.nz)
             blocks = [ca.vertcat(block, row) for block, row in zip(blocks, rows)]
         node_rows = ca.horzcat(ca.diagcat(*blocks), ca.MX(self.n_node_rows * (m + 1), L.size - L.n_z))
         return ca.vertcat(node_rows, rate_jacobian)
 
-    def _hessian(self, node, interval, node_args, interval_args, lam_f, mu_nodes):
+    def _hessian(self, interval, node_args, interval_args, lam_f, mu_nodes):
         """Hessian of the Lagrangian lam_f f + lam_g . g: block tridiagonal in the stages (the
         intervals couple z_k and z_{k+1}), block diagonal in v; the rate rows are linear."""
         m, L = self.intervals, self.variables
         nz = L.nz
-        own = node.size1_out(1)   # the node function's rows; then the clearance rows
-        sigma, mu = ca.SX.sym("sigma"), ca.SX.sym("mu", own)
-        z = node.sx_in(0)
-        f_node, g_node = node(*node.sx_in())[:2]
-        node_hess = ca.Function("ocp_node_hess", node.sx_in() + [sigma, mu],
-                                [ca.hessian(sigma * f_node + ca.dot(mu, g_node), z)[0]])
+        own = self.blocks.values.size1_out(1)   # the node function's rows; then the clearance rows
+        sigma = ca.SX.sym("sigma")
         u = ca.vertcat(*interval.sx_in()[:3])
         f_int = interval(*interval.sx_in())[0]
         H_int = ca.hessian(sigma * f_int, u)[0]
         parts = ca.Function("ocp_interval_hess", interval.sx_in() + [sigma],
                             [H_int[:nz, :nz], H_int[:nz, nz:2 * nz], H_int[nz:2 * nz, nz:2 * nz],
                              H_int[2 * nz:, 2 * nz:]])
-        Hn = ca.horzsplit(node_hess.map(m + 1)(*node_args, lam_f, mu_nodes[:own, :]), nz)
+        Hn = ca.horzsplit(self.blocks.hessian.map(m + 1)(*node_args, lam_f, mu_nodes[:own, :]), nz)
         if self._clearance is not None:
             Hc = ca.horzsplit(self._clearance[2].map(m + 1)(node_args[0], node_args[3],
                                                             mu_nodes[own:, :]), nz)
@@ -409,10 +412,11 @@ class TranscribedOcp:
 
 def shared_transcription(model: KinematicsModel, intervals: int, volume_measure: VolumeMeasure,
                          terminal_constraint: bool = False, stability_rows: bool = False,
-                         clearance: ClearanceSpec | None = None) -> TranscribedOcp:
+                         clearance: ClearanceSpec | None = None,
+                         compiled: str = "interpreted") -> TranscribedOcp:
     """The process's one :class:`TranscribedOcp` of ``model`` (by identity: take it from
     ``shared_model``), m = ``intervals``, the J2 measure, the terminal rows and the clearance
-    spec, built on first use; at most 4 are kept (each holds tens of MB of CasADi Functions),
+    spec and the evaluation mode of its node blocks, built on first use; at most 4 are kept (each holds tens of MB of CasADi Functions),
     least recently used dropped.
 
     A transcription is never modified after construction: the IPOPT instances built on it (one
@@ -420,13 +424,15 @@ def shared_transcription(model: KinematicsModel, intervals: int, volume_measure:
     allows from several threads at once (see ``shared_model``).
     """
     return _cached_transcription(model, int(intervals), VolumeMeasure(volume_measure),
-                                 bool(terminal_constraint), bool(stability_rows), clearance)
+                                 bool(terminal_constraint), bool(stability_rows), clearance,
+                                 compiled)
 
 
 @functools.lru_cache(maxsize=4)
 def _cached_transcription(model: KinematicsModel, intervals: int, volume_measure: VolumeMeasure,
                           terminal_constraint: bool, stability_rows: bool = False,
-                          clearance: ClearanceSpec | None = None) -> TranscribedOcp:
+                          clearance: ClearanceSpec | None = None,
+                          compiled: str = "interpreted") -> TranscribedOcp:
     """The cache behind :func:`shared_transcription`, keyed by normalised arguments."""
     return TranscribedOcp(model, intervals, volume_measure, terminal_constraint, stability_rows,
-                          clearance)
+                          clearance, compiled)

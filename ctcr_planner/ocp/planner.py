@@ -49,6 +49,7 @@ import time
 import numpy as np
 
 from ctcr_planner.model import KinematicsError, KinematicsModel, Robot, shared_model
+from ctcr_planner.model import compiled as compiled_numerics
 
 from . import avoidance, reach
 from .clearance import ClearanceSpec, point_radii
@@ -157,7 +158,8 @@ class Planner:
         if key not in self._built:
             transcribe = shared_transcription if self.share_builds else TranscribedOcp
             ocp = transcribe(self.model, self.intervals, key[1],
-                             key[2] == TerminalMode.CONSTRAINT, key[3], clearance)
+                             key[2] == TerminalMode.CONSTRAINT, key[3], clearance,
+                             compiled_numerics.requested(self.options.compiled))
             self._built[key] = BuiltNlp(ocp, self.options, key)
             self.build_count += 1
         return self._built[key]

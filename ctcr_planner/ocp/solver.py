@@ -54,6 +54,12 @@ class PlannerOptions:
     continuation_substeps, continuation_tolerance [m]: forward-kinematics steps per interval of the
     stability continuation check and the allowed backbone mismatch where it arrives at a node.
     ipopt: extra IPOPT options overriding :data:`IPOPT_OPTIONS`.
+    compiled: the per-node NLP blocks (values, gradient, Jacobian, Hessian; ``node_blocks.py``)
+    compiled to C (True; CompilationError if not possible), in CasADi's VM (False, the default),
+    or None: compiled if a C compiler is there, unless ``CTCR_COMPILED=0`` (as the forward
+    kinematics' option, model/compiled.py). Off by default because a library is per robot and
+    NLP variant and costs 5-20 s of compiler CPU on first use (then cached on disk); both paths
+    give the same iterates to rounding.
     """
 
     intervals_per_segment: int = 1
@@ -65,6 +71,7 @@ class PlannerOptions:
     continuation_substeps: int = 5
     continuation_tolerance: float = 1e-6
     ipopt: dict = field(default_factory=dict)
+    compiled: bool | None = False
 
 
 class IterationMonitor(ca.Callback):
@@ -129,7 +136,10 @@ class BuiltNlp:
                                          self.ocp.n_g, self.ocp.parameters.size)
         base = {**IPOPT_OPTIONS, "max_iter": options.max_iterations,
                 "max_wall_time": options.max_wall_time, **options.ipopt}
-        common = {**self.ocp.derivatives, "print_time": False, "iteration_callback": self.monitor}
+        # calc_lam_p off: the multipliers of p are never used, and their computation would need
+        # derivatives of the compiled node values (``node_blocks``), which have none.
+        common = {**self.ocp.derivatives, "print_time": False, "iteration_callback": self.monitor,
+                  "calc_lam_p": False}
         self.cold = ca.nlpsol("ocp_cold", "ipopt", self.ocp.nlp,
                               {**common, "ipopt": base})
         self.warm = ca.nlpsol("ocp_warm", "ipopt", self.ocp.nlp,

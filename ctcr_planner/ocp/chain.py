@@ -1,0 +1,164 @@
+"""Exact first and second derivatives through a chain of small SX Functions, assembled in MX.
+
+A :class:`Chain` evaluates a computation as calls of small SX *stage* Functions (one RK4 step,
+one Jacobi back step, the node's objective and rows) on MX values, and carries along each
+quantity q its forward sensitivity dq/dz (sparse, MX) with respect to one input vector z. Its
+derivatives are exact, by the chain rule:
+
+* Jacobian: dout/dz = J_F du/dz at every stage, J_F = dF/du the stage's own Jacobian (SX).
+* Hessian of L = sum lambda_o . out_o over some stage outputs (second-order adjoint): the
+  adjoints lambda of every stage's outputs by a reverse sweep (lambda_u += J_F^T lambda_out),
+  then d2L/dz2 = sum over the stages of (du/dz)^T H_F du/dz, H_F = d2 (lambda_out . F(u)) / du2
+  the stage's own Hessian (SX) in its few inputs u.
+
+CasADi's AD thus only differentiates a stage in its own inputs (an RK4 step of three tubes: 12),
+and generated C holds each stage Function and its two derivative Functions once, whatever the
+number of stages (``ocp/node_blocks.py``).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+
+@dataclass
+class Quantity:
+    """A column vector of the chain: its value (MX), its sensitivity d value / dz (MX,
+    size x nz) and where its adjoint goes: ``source`` = (stage, output) or None (an entry of z
+    or a constant: no adjoint needed), ``rows`` its rows in that output (or in z if
+    ``from_z``)."""
+
+    value: ca.MX
+    sensitivity: ca.MX
+    source: tuple | None
+    rows: np.ndarray
+    from_z: bool = False
+
+    def __getitem__(self, index) -> "Quantity":
+        rows = np.atleast_1d(np.arange(self.value.numel())[index])
+        select = _selection(rows, self.value.numel())
+        return Quantity(ca.mtimes(select, self.value), ca.mtimes(select, self.sensitivity),
+                        self.source, self.rows[rows], self.from_z)
+
+    @property
+    def size(self) -> int:
+        return self.value.numel()
+
+
+def _selection(rows: np.ndarray, size: int) -> ca.DM:
+    """The 0/1 matrix picking ``rows`` out of a vector of ``size`` entries."""
+    return ca.DM.triplet(list(range(rows.size)), [int(r) for r in rows], ca.DM.ones(rows.size),
+                         rows.size, size)
+
+
+@functools.lru_cache(maxsize=None)
+def stage_derivatives(function: ca.Function, n_differentiable: int):
+    """(jacobian, hessian, vjp) of an SX stage Function whose first ``n_differentiable`` inputs u
+    are differentiated and the others c are constants: jacobian (u.., c..) -> d outputs / du (the
+    outputs stacked), hessian (u.., c.., lambda..) -> d2 (sum_o lambda_o . output_o) / du2, vjp
+    (u.., c.., lambda..) -> its gradient in u."""
+    inputs = function.sx_in()
+    u = ca.vertcat(*[ca.vec(a) for a in inputs[:n_differentiable]])
+    outputs = [ca.vec(o) for o in function.call(inputs)]
+    jacobian = ca.Function(f"{function.name()}_jac", inputs,
+                           [ca.jacobian(ca.vertcat(*outputs), u)])
+    lambdas = [ca.SX.sym(f"lambda{i}", o.numel()) for i, o in enumerate(outputs)]
+    lagrangian = sum((ca.dot(lam, o) for lam, o in zip(lambdas, outputs)), ca.SX(0))
+    hessian = ca.Function(f"{function.name()}_hess", inputs + lambdas,
+                          [ca.hessian(lagrangian, u)[0]])
+    vjp = ca.Function(f"{function.name()}_vjp", inputs + lambdas, [ca.gradient(lagrangian, u)])
+    return jacobian, hessian, vjp
+
+
+class Chain:
+    """Stage calls on MX with forward sensitivities; :meth:`hessian` by the second-order adjoint."""
+
+    def __init__(self, z: ca.MX):
+        self.z = z
+        self.nz = z.numel()
+        self._stages = []   # (function, input pieces, constants, du/dz, J_F)
+
+    def variable(self, index) -> Quantity:
+        """The entries ``index`` (a slice or indices) of z."""
+        rows = np.atleast_1d(np.arange(self.nz)[index])
+        select = _selection(rows, self.nz)
+        return Quantity(ca.mtimes(select, self.z), ca.MX(select), None, rows, from_z=True)
+
+    def constant(self, value) -> Quantity:
+        value = ca.DM(value)
+        return Quantity(ca.MX(ca.vec(value)), ca.MX(value.numel(), self.nz), None,
+                        np.arange(value.numel()))
+
+    def call(self, function: ca.Function, inputs: list, constants: list) -> list:
+        """The outputs (Quantities) of ``function(*inputs, *constants)``; each differentiable input
+        is a Quantity or a list of them (concatenated)."""
+        inputs = [piece if isinstance(piece, list) else [piece] for piece in inputs]
+        jacobian = stage_derivatives(function, len(inputs))[0]
+        values = [ca.vertcat(*[q.value for q in pieces]) for pieces in inputs]
+        pieces = [q for group in inputs for q in group]
+        S_u = ca.vertcat(*[q.sensitivity for q in pieces])
+        outputs = function.call([*values, *constants])
+        J = jacobian.call([*values, *constants])[0]
+        S_out = ca.mtimes(J, S_u)
+        stage = len(self._stages)
+        self._stages.append((function, values, pieces, constants, S_u, J))
+        quantities, row = [], 0
+        for o, value in enumerate(outputs):
+            size = value.numel()
+            quantities.append(Quantity(ca.vec(value), S_out[row:row + size, :], (stage, o),
+                                       np.arange(size)))
+            row += size
+        return quantities
+
+    def gradient(self, q: Quantity) -> ca.MX:
+        """d q / dz (nz) of a scalar stage output q by a reverse sweep of the stages' transposed
+        Jacobian-vector products (no sensitivities needed)."""
+        adjoints = {q.source: ca.MX(ca.DM.ones(1))}
+        gradient = ca.MX(self.nz, 1)
+        for stage in range(len(self._stages) - 1, -1, -1):
+            function, values, pieces, constants, _, _ = self._stages[stage]
+            if not any((stage, o) in adjoints for o in range(function.n_out())):
+                continue
+            lambdas = self._lambdas(adjoints, stage)
+            lam_u = stage_derivatives(function, len(values))[2].call([*values, *constants, *lambdas])[0]
+            gradient += self._scatter(adjoints, pieces, lam_u)
+        return gradient
+
+    def _lambdas(self, adjoints: dict, stage: int) -> list:
+        function = self._stages[stage][0]
+        return [adjoints.get((stage, o), ca.MX(function.numel_out(o), 1))
+                for o in range(function.n_out())]
+
+    def _scatter(self, adjoints: dict, pieces: list, lam_u) -> ca.MX:
+        """Adds the adjoint lam_u of a stage's stacked inputs to their sources; returns the part
+        that falls on z itself (nz)."""
+        on_z, row = ca.MX(self.nz, 1), 0
+        for q in pieces:
+            part = lam_u[row:row + q.size]
+            if q.source is not None:
+                function_out = self._stages[q.source[0]][0]
+                scatter = _selection(q.rows, function_out.numel_out(q.source[1])).T
+                adjoints[q.source] = adjoints.get(q.source, 0) + ca.mtimes(scatter, part)
+            elif q.from_z:
+                on_z += ca.mtimes(_selection(q.rows, self.nz).T, part)
+            row += q.size
+        return on_z
+
+    def hessian(self, seeds: list) -> ca.MX:
+        """d2 L / dz2 (nz x nz) of L = sum lambda . q over ``seeds``, (Quantity, lambda) pairs of
+        whole stage outputs."""
+        adjoints = {q.source: lam for q, lam in seeds}
+        H = ca.MX(self.nz, self.nz)
+        for stage in range(len(self._stages) - 1, -1, -1):
+            function, values, pieces, constants, S_u, J = self._stages[stage]
+            if not any((stage, o) in adjoints for o in range(function.n_out())):
+                continue
+            lambdas = self._lambdas(adjoints, stage)
+            H_u = stage_derivatives(function, len(values))[1].call([*values, *constants, *lambdas])[0]
+            H = H + ca.mtimes([S_u.T, H_u, S_u])
+            self._scatter(adjoints, pieces, ca.mtimes(J.T, ca.vertcat(*lambdas)))
+        return H

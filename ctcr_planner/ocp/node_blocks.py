@@ -1,0 +1,165 @@
+"""The per-node blocks of the NLP (17): values (f_k, g_k), grad f_k, d g_k / dz_k and the Hessian
+of sigma f_k + mu . g_k, in two forms with the same values (to rounding).
+
+* ``sx_blocks``: one SX Function each, CasADi's AD of the whole node (every RK4 step inlined):
+  the fastest form in CasADi's VM, but too big to compile (6.1 problem, Table 1 robot: a Hessian
+  of 226k instructions, 5.2 MB of C, 89 s of ``cc -O1``).
+* ``chain_blocks``: MX Functions that call one SX Function per RK4 step, Jacobi back step
+  (stability rows) and the node's objective and rows, with exact derivatives by the chain rule
+  (``chain.py``): generated C holds each stage and its derivatives once (``compiled_blocks``).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import casadi as ca
+
+from ctcr_planner.model import compiled
+from ctcr_planner.model import equations as eq
+from ctcr_planner.model import stability
+from ctcr_planner.model.shooting import ShootingGrid
+
+from .chain import Chain
+
+
+@dataclass(frozen=True)
+class NodeBlocks:
+    """Functions of one node (z_k, p_node, node_weight, p_global): ``values`` -> (f_k, g_k),
+    ``gradient`` -> grad f_k (nz), ``jacobian`` -> d g_k / dz_k, ``hessian`` (.., sigma, mu) ->
+    d2 (sigma f_k + mu . g_k) / dz_k2."""
+
+    values: ca.Function
+    gradient: ca.Function
+    jacobian: ca.Function
+    hessian: ca.Function
+
+    def functions(self) -> tuple:
+        return self.values, self.gradient, self.jacobian, self.hessian
+
+
+def sx_blocks(node: ca.Function) -> NodeBlocks:
+    """The blocks of the SX node Function ``TranscribedOcp._node_function``, by CasADi's AD."""
+    inputs = node.sx_in()
+    z = inputs[0]
+    f, g = node(*inputs)[:2]
+    sigma, mu = ca.SX.sym("sigma"), ca.SX.sym("mu", g.numel())
+    return NodeBlocks(
+        ca.Function("ocp_node_values", inputs, [f, g]),
+        ca.Function("ocp_node_grad", inputs, [ca.gradient(f, z)]),
+        ca.Function("ocp_node_jac", inputs, [ca.jacobian(g, z)]),
+        ca.Function("ocp_node_hess", inputs + [sigma, mu],
+                    [ca.hessian(sigma * f + ca.dot(mu, g), z)[0]]))
+
+
+@functools.cache
+def step_stage(n_tubes: int, k: int, steps_per_segment: int) -> ca.Function:
+    """(x, L_k, p) -> x after one RK4 step of length L_k / steps in S_k (``ShootingGrid``)."""
+    step = ShootingGrid(n_tubes, 1, steps_per_segment).rk4_step(k)
+    x, L = ca.SX.sym("x", eq.state_size(n_tubes)), ca.SX.sym("L")
+    p = ca.SX.sym("p", eq.param_size(n_tubes))
+    return ca.Function(f"ocp_step_S{k}", [x, L, p], [step(x, L / steps_per_segment, p)])
+
+
+@functools.cache
+def tangent_stage(n_tubes: int, k: int, steps_per_segment: int) -> ca.Function:
+    """(z, L_k, p) -> vec M: the tangent map M = dPhi/dz of a torsion RK4 step of S_k with
+    h = L_k / steps (``stability.rk4_step_jacobian``)."""
+    tangent = stability.rk4_step_jacobian(n_tubes, k)
+    z, h, p = tangent.sx_in()
+    L = ca.SX.sym("L")
+    return ca.Function(f"ocp_tangent_S{k}", [z, L, p], [ca.vec(tangent(z, L / steps_per_segment, p))])
+
+
+@functools.cache
+def back_stage(n_tubes: int) -> ca.Function:
+    """(vec M, vec W_{j+1}) -> (vec W_j, det G_j): the Jacobi back step W_j = M^-1 W_{j+1}
+    (``stability.jacobi_back_step``) from the tangent map M of :func:`tangent_stage`."""
+    nz, nb = stability.torsion_size(n_tubes), n_tubes - 1
+    M, W = ca.SX.sym("M", nz * nz), ca.SX.sym("W", nz * nb)
+    W_next, det = stability.jacobi_back_step(
+        lambda *_: ca.reshape(M, nz, nz), None, None, None, ca.reshape(W, nz, nb))
+    return ca.Function(f"ocp_back_N{n_tubes}", [M, W], [ca.vec(W_next), det])
+
+
+def leaf_stage(ocp) -> ca.Function:
+    """(y, vec X, vec S, det G at the samples, p_node, node_weight, p_global) -> (f_k, g_k): the
+    node's objective and rows from the states at its samples (``TranscribedOcp.node_outputs``)."""
+    model, n = ocp.model, ocp.model.n_tubes
+    y = ca.SX.sym("y", 2 * n)
+    X = ca.SX.sym("X", model.nx * model.n_nodes)
+    S = ca.SX.sym("S", model.nx * model.n_samples)
+    dets = ca.SX.sym("dets", model.n_samples if ocp.stability_rows else 0)
+    _, p_node, node_weight, p_global = ocp.node_symbols()
+    f, g = ocp.node_outputs(y, ca.reshape(X, model.nx, model.n_nodes),
+                            ca.reshape(S, model.nx, model.n_samples), dets.T, p_node,
+                            node_weight, p_global)[:2]
+    return ca.Function("ocp_leaf", [y, X, S, dets, p_node, node_weight, p_global], [f, g])
+
+
+def chain_blocks(ocp, name: str) -> NodeBlocks:
+    """The blocks as MX Functions of stage calls (module docstring), named ``<name>_values`` etc."""
+    model, n = ocp.model, ocp.model.n_tubes
+    grid, nx = model.grid, model.nx
+    z = ca.MX.sym("z", ocp.variables.nz)
+    p_node = ca.MX.sym("p_node", ocp.parameters.n_node)
+    node_weight, p_global = ca.MX.sym("node_weight", 2), ca.MX.sym("p_global", ocp.parameters.n_global)
+    params = ca.DM(model.params)
+    chain = Chain(z)
+    y = chain.variable(slice(0, 2 * n))
+    X = [chain.variable(slice(2 * n + j * nx, 2 * n + (j + 1) * nx)) for j in range(model.n_nodes)]
+    samples, steps = [X[0]], []
+    for j, (k, i) in enumerate(grid.intervals_along(list(range(n)))):
+        x = X[j]
+        for _ in range(grid.substeps):
+            x, = chain.call(step_stage(n, k, grid.steps_per_segment), [x, y[i]], [params])
+            samples.append(x)
+            steps.append((k, i))
+    dets = []
+    if ocp.stability_rows:
+        nb = n - 1
+        W = chain.constant(ca.vec(ca.vertcat(ca.DM.eye(nb), ca.DM.zeros(nb, nb))))
+        dets = [chain.constant(1.0)]
+        for j in range(len(steps) - 1, -1, -1):
+            k, i = steps[j]
+            if k == 1:   # tube 1 alone: M = I, W passes unchanged and det G = 1 (stability.py)
+                dets.append(chain.constant(1.0))
+                continue
+            M, = chain.call(tangent_stage(n, k, grid.steps_per_segment),
+                            [samples[j][7:], y[i]], [params])
+            W, det = chain.call(back_stage(n), [M, W], [])
+            dets.append(det)
+        dets = dets[::-1]
+    f, g = chain.call(leaf_stage(ocp), [y, X, samples, dets or [chain.constant(ca.DM(0, 1))]],
+                      [p_node, node_weight, p_global])
+    inputs = [z, p_node, node_weight, p_global]
+    sigma, mu = ca.MX.sym("sigma"), ca.MX.sym("mu", g.size)
+    return NodeBlocks(
+        ca.Function(f"{name}_values", inputs, [f.value, g.value]),
+        ca.Function(f"{name}_grad", inputs, [chain.gradient(f)]),
+        ca.Function(f"{name}_jac", inputs, [g.sensitivity]),
+        ca.Function(f"{name}_hess", inputs + [sigma, mu], [chain.hessian([(f, sigma), (g, mu)])]))
+
+
+def evaluated_blocks(ocp, node: ca.Function, mode: str):
+    """(NodeBlocks, Evaluation) for the evaluation ``mode`` of ``model.compiled.requested``: the
+    chain blocks compiled (one library each, cached by the hash of their C: the robot's
+    parameters are constants in them), else the SX blocks in CasADi's VM."""
+    interpreted = sx_blocks(node)
+    if mode == "interpreted":
+        return interpreted, compiled.Evaluation(False, f"{compiled.SWITCH}=0 or compiled=False")
+    chained = chain_blocks(ocp, f"ocp_node_N{ocp.model.n_tubes}")
+    # The values with finite-difference derivatives *declared*: nlpsol builds (never calls) a
+    # gradient of f and g for the multipliers of p, which a library without derivatives fails.
+    options = [{"enable_fd": True}, {}, {}, {}]
+    pairs = [compiled.evaluate(c, mode, vm, options=o)
+             for c, vm, o in zip(chained.functions(), interpreted.functions(), options)]
+    evaluations = [evaluation for _, evaluation in pairs]
+    if not all(evaluation.compiled for evaluation in evaluations):
+        return interpreted, next(e for e in evaluations if not e.compiled)
+    evaluation = compiled.Evaluation(
+        True, ", ".join(e.detail for e in evaluations),
+        cache_hit=all(e.cache_hit for e in evaluations),
+        compile_seconds=sum(e.compile_seconds for e in evaluations))
+    return NodeBlocks(*(function for function, _ in pairs)), evaluation

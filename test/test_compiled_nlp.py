@@ -1,0 +1,68 @@
+"""Compiled NLP blocks (issue 17, ``ocp/chain.py``, ``ocp/node_blocks.py``): the chain-rule blocks
+against CasADi's AD of the whole node (no compiler needed), and a plan with the blocks compiled
+against the same plan in the VM (same iterations, same J)."""
+
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from ctcr_planner.model import KinematicsModel, load_robot
+from ctcr_planner.ocp import Planner, PlannerOptions, PlanProblem, Weights
+from ctcr_planner.ocp.nlp import TranscribedOcp
+from ctcr_planner.ocp.node_blocks import chain_blocks, sx_blocks
+from ctcr_planner.ocp.problem import VolumeMeasure
+
+ROBOTS = Path(__file__).resolve().parents[1] / "config" / "robots"
+
+
+def node_point(ocp, rng):
+    """A node argument near an equilibrium with plausible parameters (unit, smoothing, y_FTL)."""
+    model, n = ocp.model, ocp.model.n_tubes
+    y = np.concatenate([np.full(n, 0.04), rng.uniform(-1, 1, n)])
+    z = np.concatenate([y, np.ravel(model.solve(y).X, order="F")])
+    z += 1e-3 * rng.standard_normal(z.size)
+    p_global = rng.standard_normal(ocp.parameters.n_global)
+    slices = ocp.parameters._slices(ocp.parameters.global_sizes)
+    p_global[slices["unit"]], p_global[slices["distance_smoothing"]] = 0.01, 0.01
+    p_global[slices["reference_controls"]] = np.concatenate([np.full(n, 0.04), np.zeros(n)])
+    return [z, rng.standard_normal(ocp.parameters.n_node), np.array([0.1, 1.0]), p_global]
+
+
+@pytest.mark.parametrize("measure, terminal, stability", [
+    (VolumeMeasure.FTL_DEVIATION, True, True), (VolumeMeasure.SWEPT_AREA, False, False)])
+def test_chain_blocks_are_the_derivatives_of_the_whole_node(measure, terminal, stability):
+    model = KinematicsModel(load_robot(ROBOTS / "table1.yaml"), 1, 4, compiled=False)
+    ocp = TranscribedOcp(model, 2, measure, terminal, stability)
+    node = ocp._node_function()
+    reference, chained = sx_blocks(node), chain_blocks(ocp, "test_chain")
+    rng = np.random.default_rng(3)
+    args = node_point(ocp, rng)
+    mu = rng.standard_normal(node.size1_out(1))
+    for ours, theirs in zip(chained.functions(), reference.functions()):
+        extra = [0.7, mu] if ours.n_in() > 4 else []
+        for a, b in zip(ours.call([*args, *extra]), theirs.call([*args, *extra])):
+            a, b = np.array(ca.densify(a)), np.array(ca.densify(b))
+            assert np.abs(a - b).max() <= 1e-12 * max(1.0, np.abs(b).max()), ours.name()
+
+
+@pytest.fixture(scope="module")
+def two_plans():
+    """The same request planned with the node blocks compiled and in the VM (two tubes)."""
+    robot = load_robot(ROBOTS / "two_tubes.yaml")
+    y0 = np.array([0.05, 0.04, 0.0, 0.0])
+    problem = PlanProblem(initial_controls=y0, target_position=np.array([0.01, 0.0, 0.085]),
+                          weights=Weights(lambda0=1.0, lambda3=1e-3), length_unit=0.01)
+    planners = {mode: Planner(robot, 4, PlannerOptions(compiled=mode)) for mode in (True, False)}
+    return {mode: (planner, planner.solve(problem)) for mode, planner in planners.items()}
+
+
+def test_a_compiled_plan_is_the_interpreted_plan(two_plans):
+    (fast, a), (vm, b) = two_plans[True], two_plans[False]
+    assert all(built.ocp.evaluation.compiled for built in fast._built.values())
+    assert not any(built.ocp.evaluation.compiled for built in vm._built.values())
+    assert a.status.has_plan and b.status.has_plan, (a.message, b.message)
+    assert a.iterations == b.iterations
+    assert abs(a.objective - b.objective) <= 1e-9
+    assert np.abs(a.controls - b.controls).max() <= 1e-8
