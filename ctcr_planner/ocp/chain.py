@@ -119,19 +119,32 @@ class Chain:
         Jacobian-vector products (no sensitivities needed)."""
         adjoints = {q.source: ca.MX(ca.DM.ones(1))}
         gradient = ca.MX(self.nz, 1)
-        for stage in range(len(self._stages) - 1, -1, -1):
-            function, values, pieces, constants, _, _ = self._stages[stage]
-            if not any((stage, o) in adjoints for o in range(function.n_out())):
-                continue
-            lambdas = self._lambdas(adjoints, stage)
-            lam_u = stage_derivatives(function, len(values))[2].call([*values, *constants, *lambdas])[0]
-            gradient += self._scatter(adjoints, pieces, lam_u)
+        for function, values, pieces, constants, _, _, lambdas in self._reverse(adjoints):
+            vjp = stage_derivatives(function, len(values))[2]
+            gradient += self._scatter(adjoints, pieces, vjp.call([*values, *constants, *lambdas])[0])
         return gradient
 
-    def _lambdas(self, adjoints: dict, stage: int) -> list:
-        function = self._stages[stage][0]
-        return [adjoints.get((stage, o), ca.MX(function.numel_out(o), 1))
-                for o in range(function.n_out())]
+    def hessian(self, seeds: list) -> ca.MX:
+        """d2 L / dz2 (nz x nz) of L = sum lambda . q over ``seeds``, (Quantity, lambda) pairs of
+        whole stage outputs."""
+        adjoints = {q.source: lam for q, lam in seeds}
+        H = ca.MX(self.nz, self.nz)
+        for function, values, pieces, constants, S_u, J, lambdas in self._reverse(adjoints):
+            hessian = stage_derivatives(function, len(values))[1]
+            H_u = hessian.call([*values, *constants, *lambdas])[0]
+            H = H + ca.mtimes([S_u.T, H_u, S_u])
+            self._scatter(adjoints, pieces, ca.mtimes(J.T, ca.vertcat(*lambdas)))
+        return H
+
+    def _reverse(self, adjoints: dict):
+        """The stages last to first that reach a seeded output, each with the adjoints of its
+        outputs (``adjoints``, keyed by source, filled in by the caller as it goes)."""
+        for stage in range(len(self._stages) - 1, -1, -1):
+            function = self._stages[stage][0]
+            if any((stage, o) in adjoints for o in range(function.n_out())):
+                lambdas = [adjoints.get((stage, o), ca.MX(function.numel_out(o), 1))
+                           for o in range(function.n_out())]
+                yield (*self._stages[stage], lambdas)
 
     def _scatter(self, adjoints: dict, pieces: list, lam_u) -> ca.MX:
         """Adds the adjoint lam_u of a stage's stacked inputs to their sources; returns the part
@@ -147,18 +160,3 @@ class Chain:
                 on_z += ca.mtimes(_selection(q.rows, self.nz).T, part)
             row += q.size
         return on_z
-
-    def hessian(self, seeds: list) -> ca.MX:
-        """d2 L / dz2 (nz x nz) of L = sum lambda . q over ``seeds``, (Quantity, lambda) pairs of
-        whole stage outputs."""
-        adjoints = {q.source: lam for q, lam in seeds}
-        H = ca.MX(self.nz, self.nz)
-        for stage in range(len(self._stages) - 1, -1, -1):
-            function, values, pieces, constants, S_u, J = self._stages[stage]
-            if not any((stage, o) in adjoints for o in range(function.n_out())):
-                continue
-            lambdas = self._lambdas(adjoints, stage)
-            H_u = stage_derivatives(function, len(values))[1].call([*values, *constants, *lambdas])[0]
-            H = H + ca.mtimes([S_u.T, H_u, S_u])
-            self._scatter(adjoints, pieces, ca.mtimes(J.T, ca.vertcat(*lambdas)))
-        return H

@@ -21,7 +21,8 @@ w_k) and f_interval = lambda2 swept area (15) + lambda3 (1/m) |v_k|^2 (J3).
 
 Derivatives: every node and interval quantity is one SX Function whose gradient, Jacobian and
 Lagrangian Hessian are generated symbolically once (CasADi AD) and mapped over the nodes and
-intervals. The stage functions are CSE'd (``ca.cse``), their Hessians are not: CSE of a Hessian
+intervals; with ``compiled`` the node's four blocks are instead the compiled chain-rule blocks
+of ``node_blocks.py`` (same values to rounding, ``TranscribedOcp.evaluation`` says which). The stage functions are CSE'd (``ca.cse``), their Hessians are not: CSE of a Hessian
 removes only 2-5 % of its instructions (198k -> 189k per node), does not change the solve times
 measurably, and cost 0.57 s of a 0.79 s build (FTL deviation) and 3.5 s of 4.0 s (swept area;
 bench/ocp.py). :class:`TranscribedOcp` assembles the blocks into the NLP's block (tri)diagonal
@@ -171,7 +172,10 @@ class TranscribedOcp:
     ``clearance`` (a ClearanceSpec) they also have one obstacle-clearance row per backbone point
     (issue 21, ``clearance.py``; the obstacles are parameters, one NLP per spec).
 
-    Attributes: ``nlp`` (dict x, p, f, g), ``derivatives`` (dict of nlpsol options grad_f, jac_g,
+    ``compiled``: the evaluation mode of ``model.compiled.requested`` for the node blocks.
+
+    Attributes: ``nlp`` (dict x, p, f, g), ``blocks`` and ``evaluation`` (the node blocks and
+    how they are evaluated), ``derivatives`` (dict of nlpsol options grad_f, jac_g,
     hess_lag), ``variables``, ``parameters``, ``rows`` (slices of g per node block and for the
     rates), ``terms`` Function (w, p) -> (J, M1, J1, J2, J3), ``tips`` Function (w, p) -> tip
     positions and tangents (3 x (m+1)).

@@ -1,0 +1,127 @@
+"""Compiled against interpreted NLP blocks (issue 17), in one process: the planner.
+
+    .venv/bin/python bench/compiled_plan.py [--rounds 5] [--quick]
+
+Prints the CPU line; the one-off build of the compiled node blocks (``PlannerOptions(compiled=
+True)``) of the 6.1 plan into a fresh cache directory (compile time), then the cache hit of a
+second Planner; the 6.1 plan (bench/ocp.py's case: Table 1, lambda2 = 50, m = 10, FTL deviation)
+cold and warm (from lambda2 = 100), compiled against interpreted: CPU of ``Planner.solve``
+(verification included) and of its NLP function evaluations (the rest is IPOPT, MUMPS and
+Python), the best of ``--rounds`` interleaved rounds,
+iterations and the J difference; then the cold plan for m = 5..80 and for N = 2..4 tubes (a
+reach-by-penalty request on each robot, m = 10).
+"""
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT), str(ROOT / "bench")]
+
+from ctcr_planner.model import KinematicsModel, load_robot  # noqa: E402
+from ctcr_planner.ocp import Planner, PlannerOptions, PlanProblem, Weights  # noqa: E402
+from ctcr_planner.ocp.examples import EXAMPLES_DIR, load_example  # noqa: E402
+from machine import machine_line  # noqa: E402
+
+DEVIATION = EXAMPLES_DIR / "6_1_ftl_deviation.yaml"
+ROBOTS = {2: "two_tubes", 3: "table1", 4: "four_tubes"}
+
+
+def cpu(fn):
+    tic = time.process_time()
+    value = fn()
+    return value, time.process_time() - tic
+
+
+def planners(robot, m):
+    return {mode: Planner(robot, m, PlannerOptions(compiled=mode)) for mode in (True, False)}
+
+
+def compare(pair, problem, rounds, warm_from=None):
+    """{mode: (best CPU of solve, best CPU of the NLP function evaluations in it (IPOPT's
+    callbacks, casadi's t_proc_nlp_*), result)}, rounds interleaved."""
+    best = {mode: [np.inf, np.inf, None] for mode in pair}
+    starts = {mode: (planner.solve(warm_from) if warm_from is not None else None)
+              for mode, planner in pair.items()}
+    for _ in range(rounds):
+        for mode, planner in pair.items():
+            result, seconds = cpu(lambda: planner.solve(problem, warm_start=starts[mode]))
+            assert result.status.has_plan, result.message
+            built = planner.built_nlp(problem)
+            solver = built.warm if starts[mode] is not None else built.cold
+            ipopt = sum(v for k, v in solver.stats().items() if k.startswith("t_proc_nlp"))
+            best[mode] = [min(best[mode][0], seconds), min(best[mode][1], ipopt), result]
+    return best
+
+
+def report(label, best):
+    (fast, fast_ipopt, a), (slow, slow_ipopt, b) = best[True], best[False]
+    print(f"  {label:28s} compiled {1e3 * fast:6.1f} ms (evaluations {1e3 * fast_ipopt:5.1f}), "
+          f"interpreted {1e3 * slow:6.1f} ms (evaluations {1e3 * slow_ipopt:5.1f}), "
+          f"ratio {slow / fast:4.1f}x (evaluations {slow_ipopt / fast_ipopt:4.1f}x); iterations "
+          f"{a.iterations} / {b.iterations}, J {a.objective:.9f}, difference {a.objective - b.objective:+.1e}")
+
+
+def one_off_build(example):
+    with tempfile.TemporaryDirectory() as directory:
+        previous = os.environ.get("CTCR_CACHE_DIR")
+        os.environ["CTCR_CACHE_DIR"] = directory
+        try:
+            for label in ("empty cache", "second Planner, same cache"):
+                planner = Planner(example.robot, example.intervals, PlannerOptions(compiled=True))
+                tic = time.perf_counter()
+                built = planner.built_nlp(example.problem)
+                wall = time.perf_counter() - tic
+                print(f"  {label}: NLP build {wall:.2f} s wall, {built.ocp.evaluation}"
+                      .replace(directory, "<cache>"))
+        finally:
+            if previous is None:
+                del os.environ["CTCR_CACHE_DIR"]
+            else:
+                os.environ["CTCR_CACHE_DIR"] = previous
+
+
+def reach_problem(robot):
+    """A penalty reach request: from mid lengths at theta = 0 to the tip of another configuration."""
+    n = robot.n_tubes
+    L = np.full(n, min(t.max_length for t in robot.tubes) / (n + 1))
+    y0 = np.concatenate([L, np.zeros(n)])
+    y1 = np.concatenate([L * 1.3, np.linspace(0.3, -0.3, n)])
+    target = KinematicsModel(robot).solve(y1).tip_position
+    return PlanProblem(initial_controls=y0, target_position=target,
+                       weights=Weights(lambda0=1.0, lambda3=1e-3), length_unit=0.01)
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--quick", action="store_true", help="m = 5..20 only")
+    args = parser.parse_args()
+    print(machine_line())
+    example = load_example(DEVIATION, ["lambda2=50"])
+    neighbour = load_example(DEVIATION, ["lambda2=100"])
+    print("one-off build of the compiled node blocks (6.1 plan, Table 1, stability rows):")
+    one_off_build(example)
+    print("6.1 plan (lambda2 = 50, m = 10), CPU per plan, best of interleaved rounds:")
+    pair = planners(example.robot, example.intervals)
+    report("cold", compare(pair, example.problem, args.rounds))
+    report("warm (from lambda2 = 100)", compare(pair, example.problem, args.rounds, neighbour.problem))
+    print("cold 6.1 plan against m:")
+    for m in ((5, 10, 20) if args.quick else (5, 10, 20, 40, 80)):
+        case = load_example(DEVIATION, ["lambda2=50", f"intervals={m}"])
+        report(f"m = {m}", compare(planners(case.robot, m), case.problem, max(1, args.rounds // 2)))
+    print("cold reach-by-penalty plan against N (m = 10):")
+    for n, name in ROBOTS.items():
+        robot = load_robot(ROOT / "config" / "robots" / f"{name}.yaml")
+        report(f"N = {n} ({name})", compare(planners(robot, 10), reach_problem(robot),
+                                            max(1, args.rounds // 2)))
+
+
+if __name__ == "__main__":
+    main()
