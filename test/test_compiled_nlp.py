@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from ctcr_planner.model import KinematicsModel, load_robot
+from ctcr_planner.model.compiled import CompilationError
 from ctcr_planner.ocp import Planner, PlannerOptions, PlanProblem, Weights
 from ctcr_planner.ocp.nlp import TranscribedOcp
 from ctcr_planner.ocp.node_blocks import chain_blocks, sx_blocks
@@ -66,3 +67,15 @@ def test_a_compiled_plan_is_the_interpreted_plan(two_plans):
     assert a.iterations == b.iterations
     assert abs(a.objective - b.objective) <= 1e-9
     assert np.abs(a.controls - b.controls).max() <= 1e-8
+
+
+def test_without_a_compiler_the_blocks_stay_in_the_vm_or_the_build_fails(monkeypatch, two_plans):
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    planner, result = two_plans[False]
+    problem = PlanProblem(initial_controls=np.array([0.05, 0.04, 0.0, 0.0]),
+                          target_position=np.array([0.01, 0.0, 0.085]))
+    fallback = Planner(planner.robot, 4, PlannerOptions(compiled=None)).built_nlp(problem)
+    assert not fallback.ocp.evaluation.compiled
+    assert "no C compiler" in fallback.ocp.evaluation.detail
+    with pytest.raises(CompilationError, match="no C compiler"):
+        Planner(planner.robot, 4, PlannerOptions(compiled=True)).built_nlp(problem)
