@@ -3,8 +3,8 @@
     .venv/bin/python bench/compiled_plan.py [--rounds 5] [--quick]
 
 Prints the CPU line; the one-off build of the compiled node blocks (``PlannerOptions(compiled=
-True)``) of the 6.1 plan into a fresh cache directory (compile time), then the cache hit of a
-second Planner; the 6.1 plan (bench/ocp.py's case: Table 1, lambda2 = 50, m = 10, FTL deviation)
+True)``) of the 6.1 plan and of N = 2 and 4 into a fresh cache directory (compile time), then the
+cache hit of a second Planner; the 6.1 plan (bench/ocp.py's case: Table 1, lambda2 = 50, m = 10, FTL deviation)
 cold and warm (from lambda2 = 100), compiled against interpreted: CPU of ``Planner.solve``
 (verification included) and of its NLP function evaluations (the rest is IPOPT, MUMPS and
 Python), the best of ``--rounds`` interleaved rounds,
@@ -68,18 +68,20 @@ def report(label, best):
           f"{a.iterations} / {b.iterations}, J {a.objective:.9f}, difference {a.objective - b.objective:+.1e}")
 
 
-def one_off_build(example):
+def one_off_build(label, robot, problem, intervals):
+    """The compiled node blocks built into an empty cache, then by a second Planner (a hit)."""
     with tempfile.TemporaryDirectory() as directory:
         previous = os.environ.get("CTCR_CACHE_DIR")
         os.environ["CTCR_CACHE_DIR"] = directory
         try:
-            for label in ("empty cache", "second Planner, same cache"):
-                planner = Planner(example.robot, example.intervals, PlannerOptions(compiled=True))
+            for cache in ("empty cache", "second Planner, same cache"):
+                planner = Planner(robot, intervals, PlannerOptions(compiled=True))
                 tic = time.perf_counter()
-                built = planner.built_nlp(example.problem)
+                evaluation = planner.built_nlp(problem).ocp.evaluation
                 wall = time.perf_counter() - tic
-                print(f"  {label}: NLP build {wall:.2f} s wall, {built.ocp.evaluation}"
-                      .replace(directory, "<cache>"))
+                how = ("cache hit" if evaluation.cache_hit
+                       else f"compiled in {evaluation.compile_seconds:.1f} s")
+                print(f"  {label}, {cache}: NLP build {wall:.2f} s wall, {how}")
         finally:
             if previous is None:
                 del os.environ["CTCR_CACHE_DIR"]
@@ -106,8 +108,11 @@ def main():
     print(machine_line())
     example = load_example(DEVIATION, ["lambda2=50"])
     neighbour = load_example(DEVIATION, ["lambda2=100"])
-    print("one-off build of the compiled node blocks (6.1 plan, Table 1, stability rows):")
-    one_off_build(example)
+    print("one-off build of the compiled node blocks (4 libraries, stability rows):")
+    one_off_build("6.1 plan (N = 3)", example.robot, example.problem, example.intervals)
+    for n in (2, 4):
+        robot = load_robot(ROOT / "config" / "robots" / f"{ROBOTS[n]}.yaml")
+        one_off_build(f"N = {n} ({ROBOTS[n]})", robot, reach_problem(robot), 10)
     print("6.1 plan (lambda2 = 50, m = 10), CPU per plan, best of interleaved rounds:")
     pair = planners(example.robot, example.intervals)
     report("cold", compare(pair, example.problem, args.rounds))
