@@ -11,6 +11,8 @@ s >= 0 and the arclength projection (14) is the identity s' = s.
 
 from __future__ import annotations
 
+import functools
+
 import casadi as ca
 import numpy as np
 
@@ -89,6 +91,14 @@ def segment_rates(robot: Robot, y, k: int):
     return ca.vertcat(*[2 * ca.dot(Bj @ q, dx[3:7]) for Bj in eq.B]), dx[7:]
 
 
+@functools.lru_cache(maxsize=64)
+def _torsion_rates(robot: Robot, k: int) -> ca.Function:
+    """y -> the torsion rates of :func:`segment_rates` in S_k, built once per robot (a request's
+    check then costs microseconds, not the milliseconds of building ``equations.rhs``)."""
+    y = ca.SX.sym("y", 2 * robot.n_tubes)
+    return ca.Function(f"ftl_torsion_rates_S{k}", [y], [segment_rates(robot, y, k)[1]])
+
+
 def check_follow_the_leader(robot: Robot, y, tol: float = 1e-9) -> np.ndarray:
     """Numeric y as a float array; ValueError unless it is 2N finite numbers with L >= 0 and a
     follow-the-leader configuration (alpha' = beta' = 0 with beta = 0 in every segment, eq. 6)."""
@@ -98,7 +108,7 @@ def check_follow_the_leader(robot: Robot, y, tol: float = 1e-9) -> np.ndarray:
         raise ValueError(f"y_ftl must be 2N = {2 * n} finite numbers with L >= 0, got {y}")
     scale = tol * max(1.0, np.abs(robot.params()).max())
     for k in range(n, 0, -1):
-        rates = np.array(ca.DM(segment_rates(robot, y, k)[1])).ravel()
+        rates = np.array(_torsion_rates(robot, k)(y)).ravel()
         if np.abs(rates).max(initial=0.0) > scale:
             raise ValueError(f"y_ftl = {y.tolist()} is not a follow-the-leader configuration "
                              f"(torsion derivatives {rates.tolist()} in segment S_{k})")
