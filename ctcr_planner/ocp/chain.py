@@ -93,11 +93,14 @@ class Chain:
         return Quantity(ca.MX(ca.vec(value)), ca.MX(value.numel(), self.nz), None,
                         np.arange(value.numel()))
 
-    def call(self, function: ca.Function, inputs: list, constants: list) -> list:
+    def call(self, function: ca.Function, inputs: list, constants: list,
+             derivatives: tuple | None = None) -> list:
         """The outputs (Quantities) of ``function(*inputs, *constants)``; each differentiable input
-        is a Quantity or a list of them (concatenated)."""
+        is a Quantity or a list of them (concatenated). ``derivatives``: the stage's (jacobian,
+        hessian, vjp) if not :func:`stage_derivatives` (e.g. a Hessian in closed form)."""
         inputs = [piece if isinstance(piece, list) else [piece] for piece in inputs]
-        jacobian = stage_derivatives(function, len(inputs))[0]
+        derivatives = derivatives or stage_derivatives(function, len(inputs))
+        jacobian = derivatives[0]
         values = [ca.vertcat(*[q.value for q in pieces]) for pieces in inputs]
         pieces = [q for group in inputs for q in group]
         S_u = ca.vertcat(*[q.sensitivity for q in pieces])
@@ -105,7 +108,7 @@ class Chain:
         J = jacobian.call([*values, *constants])[0]
         S_out = ca.mtimes(J, S_u)
         stage = len(self._stages)
-        self._stages.append((function, values, pieces, constants, S_u, J))
+        self._stages.append((function, values, pieces, constants, S_u, J, derivatives))
         quantities, row = [], 0
         for o, value in enumerate(outputs):
             size = value.numel()
@@ -119,8 +122,8 @@ class Chain:
         Jacobian-vector products (no sensitivities needed)."""
         adjoints = {q.source: ca.MX(ca.DM.ones(1))}
         gradient = ca.MX(self.nz, 1)
-        for function, values, pieces, constants, _, _, lambdas in self._reverse(adjoints):
-            vjp = stage_derivatives(function, len(values))[2]
+        for function, values, pieces, constants, _, _, derivatives, lambdas in self._reverse(adjoints):
+            vjp = derivatives[2]
             gradient += self._scatter(adjoints, pieces, vjp.call([*values, *constants, *lambdas])[0])
         return gradient
 
@@ -129,8 +132,8 @@ class Chain:
         whole stage outputs."""
         adjoints = {q.source: lam for q, lam in seeds}
         H = ca.MX(self.nz, self.nz)
-        for function, values, pieces, constants, S_u, J, lambdas in self._reverse(adjoints):
-            hessian = stage_derivatives(function, len(values))[1]
+        for function, values, pieces, constants, S_u, J, derivatives, lambdas in self._reverse(adjoints):
+            hessian = derivatives[1]
             H_u = hessian.call([*values, *constants, *lambdas])[0]
             H = H + ca.mtimes([S_u.T, H_u, S_u])
             self._scatter(adjoints, pieces, ca.mtimes(J.T, ca.vertcat(*lambdas)))

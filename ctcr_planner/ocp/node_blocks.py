@@ -21,7 +21,7 @@ from ctcr_planner.model import equations as eq
 from ctcr_planner.model import stability
 from ctcr_planner.model.shooting import ShootingGrid
 
-from .chain import Chain
+from .chain import Chain, stage_derivatives
 
 
 @dataclass(frozen=True)
@@ -83,6 +83,36 @@ def back_stage(n_tubes: int) -> ca.Function:
     return ca.Function(f"ocp_back_N{n_tubes}", [M, W], [ca.vec(W_next), det])
 
 
+@functools.cache
+def back_stage_derivatives(n_tubes: int) -> tuple:
+    """(jacobian, hessian, vjp) of :func:`back_stage` for ``Chain.call``: CasADi's AD but the
+    Hessian of l = lambda_W . V + lambda_d det V_top, V = M^-1 W, in closed form (4.7k instead of
+    17.4k instructions for N = 3, 38k instead of 124k for N = 4): with dV = M^-1 (dW - dM V) and
+    d2V = -2 M^-1 dM dV, d2l = G : d2V + lambda_d d2det(V_top)[dV_top, dV_top], G = dl/dV."""
+    back = back_stage(n_tubes)
+    jacobian, _, vjp = stage_derivatives(back, 2)
+    nz, nb = stability.torsion_size(n_tubes), n_tubes - 1
+    M, W = back.sx_in()
+    lambda_W, lambda_d = ca.SX.sym("lambda0", nz * nb), ca.SX.sym("lambda1")
+    M, W = ca.reshape(M, nz, nz), ca.reshape(W, nz, nb)
+    V = ca.solve(M, W)
+    top = ca.SX.sym("V_top", nb * nb)
+    det = ca.det(ca.reshape(top, nb, nb))
+    at_V = [ca.vec(V[:nb, :])]
+    det_gradient = ca.substitute([ca.gradient(det, top)], [top], at_V)[0]
+    det_hessian = ca.substitute([ca.hessian(det, top)[0]], [top], at_V)[0]
+    G = ca.reshape(lambda_W, nz, nb) + lambda_d * ca.vertcat(ca.reshape(det_gradient, nb, nb),
+                                                              ca.SX(nz - nb, nb))
+    dM, dW = ca.SX.sym("dM", nz, nz), ca.SX.sym("dW", nz, nb)
+    dV = ca.solve(M, dW - ca.mtimes(dM, V))
+    d2V = -2 * ca.solve(M, ca.mtimes(dM, dV))
+    dV_top = ca.vec(dV[:nb, :])
+    second = ca.dot(ca.vec(G), ca.vec(d2V)) + lambda_d * ca.mtimes([dV_top.T, det_hessian, dV_top])
+    H = ca.hessian(second / 2, ca.vertcat(ca.vec(dM), ca.vec(dW)))[0]
+    hessian = ca.Function(f"{back.name()}_hess", [*back.sx_in(), lambda_W, lambda_d], [H])
+    return jacobian, hessian, vjp
+
+
 def leaf_stage(ocp) -> ca.Function:
     """(y, vec X, vec S, det G at the samples, p_node, node_weight, p_global) -> (f_k, g_k): the
     node's objective and rows from the states at its samples (``TranscribedOcp.node_outputs``)."""
@@ -128,7 +158,7 @@ def chain_blocks(ocp, name: str) -> NodeBlocks:
                 continue
             M, = chain.call(tangent_stage(n, k, grid.steps_per_segment),
                             [samples[j][7:], y[i]], [params])
-            W, det = chain.call(back_stage(n), [M, W], [])
+            W, det = chain.call(back_stage(n), [M, W], [], back_stage_derivatives(n))
             dets.append(det)
         dets = dets[::-1]
     f, g = chain.call(leaf_stage(ocp), [y, X, samples, dets or [chain.constant(ca.DM(0, 1))]],
