@@ -4,7 +4,8 @@
 
 Prints the CPU line; the one-off build of the compiled node blocks (``PlannerOptions(compiled=
 True)``) of the 6.1 plan and of N = 2 and 4 into a fresh cache directory (compile time), then the
-cache hit of a second Planner; the 6.1 plan (bench/ocp.py's case: Table 1, lambda2 = 50, m = 10, FTL deviation)
+cache hit of a second Planner; the 6.1 plan (bench/ocp.py's case: Table 1, lambda2 = 50,
+m = 10, FTL deviation)
 cold and warm (from lambda2 = 100), compiled against interpreted: CPU of ``Planner.solve``
 (verification included) and of its NLP function evaluations (the rest is IPOPT, MUMPS and
 Python), the best of ``--rounds`` interleaved rounds,
@@ -65,7 +66,8 @@ def report(label, best):
     print(f"  {label:28s} compiled {1e3 * fast:6.1f} ms (evaluations {1e3 * fast_ipopt:5.1f}), "
           f"interpreted {1e3 * slow:6.1f} ms (evaluations {1e3 * slow_ipopt:5.1f}), "
           f"ratio {slow / fast:4.1f}x (evaluations {slow_ipopt / fast_ipopt:4.1f}x); iterations "
-          f"{a.iterations} / {b.iterations}, J {a.objective:.9f}, difference {a.objective - b.objective:+.1e}")
+          f"{a.iterations} / {b.iterations}, J {a.objective:.9f}, "
+          f"difference {a.objective - b.objective:+.1e}")
 
 
 def one_off_build(label, robot, problem, intervals):
