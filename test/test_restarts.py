@@ -69,12 +69,12 @@ class Nodes:
         return process
 
     def kill(self, process: subprocess.Popen) -> int:
-        """SIGKILL to ``process``'s group; the system time [ns] it was sent."""
-        killed = time.time_ns()
+        """SIGKILL to ``process``'s group; the system time [ns] once it is dead: every message it
+        sent is stamped before (the time of sending would race with its last messages)."""
         os.killpg(process.pid, signal.SIGKILL)
         process.wait()
         self.running.remove(process)
-        return killed
+        return time.time_ns()
 
     def log_text(self) -> str:
         return "\n".join(f"--- {p.name}\n{p.read_text()}" for p in sorted(self.logs.glob("*.log")))
