@@ -136,6 +136,7 @@ def main():
     ap.add_argument("--intervals", type=int, default=2, help="streaming_intervals")
     ap.add_argument("--lookahead", type=float, default=0.2, help="streaming_lookahead [s]")
     ap.add_argument("--time-limit", type=float, default=0.2, help="streaming_time_limit [s]")
+    ap.add_argument("--compiled", action="store_true", help="compiled_nlp:=true")
     args = ap.parse_args()
     print(machine_line())
     robot = load_robot(ROOT / "config" / "robots" / "table1.yaml")
@@ -146,7 +147,8 @@ def main():
     ros_args = ["-p", "streaming:=true", "-p", f"trajectory_duration:={args.duration}",
                 "-p", f"streaming_intervals:={args.intervals}",
                 "-p", f"streaming_lookahead:={args.lookahead}",
-                "-p", f"streaming_time_limit:={args.time_limit}"]
+                "-p", f"streaming_time_limit:={args.time_limit}",
+                "-p", f"compiled_nlp:={str(args.compiled).lower()}"]
     print(f"circle of {1e3 * args.radius:g} mm, {args.period:g} s per turn, {count} targets at "
           f"{args.rate:g} Hz; planner {' '.join(ros_args[1::2])}")
     with planner_on_private_domain(*ros_args) as (planner, context, log):

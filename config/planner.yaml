@@ -15,6 +15,7 @@
     intervals: 10
     time_limit: 3.0                       # per request, inverse kinematics and fallbacks included
     trajectory_duration: 5.0
+    compiled_nlp: false                   # NLP node blocks compiled to C (README, Performance)
     streaming: false                      # streaming replanning of target_pose (README, Streaming)
     streaming_intervals: 2                # m of a streamed plan
     streaming_time_limit: 0.2             # [s] per streamed plan

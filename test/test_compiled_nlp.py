@@ -48,13 +48,16 @@ def test_chain_blocks_are_the_derivatives_of_the_whole_node(measure, terminal, s
             assert np.abs(a - b).max() <= 1e-12 * max(1.0, np.abs(b).max()), ours.name()
 
 
+def two_tube_problem() -> PlanProblem:
+    return PlanProblem(initial_controls=np.array([0.05, 0.04, 0.0, 0.0]),
+                       target_position=np.array([0.01, 0.0, 0.085]),
+                       weights=Weights(lambda0=1.0, lambda3=1e-3), length_unit=0.01)
+
+
 @pytest.fixture(scope="module")
 def two_plans():
     """The same request planned with the node blocks compiled and in the VM (two tubes)."""
-    robot = load_robot(ROBOTS / "two_tubes.yaml")
-    y0 = np.array([0.05, 0.04, 0.0, 0.0])
-    problem = PlanProblem(initial_controls=y0, target_position=np.array([0.01, 0.0, 0.085]),
-                          weights=Weights(lambda0=1.0, lambda3=1e-3), length_unit=0.01)
+    robot, problem = load_robot(ROBOTS / "two_tubes.yaml"), two_tube_problem()
     planners = {mode: Planner(robot, 4, PlannerOptions(compiled=mode)) for mode in (True, False)}
     return {mode: (planner, planner.solve(problem)) for mode, planner in planners.items()}
 
@@ -79,3 +82,26 @@ def test_without_a_compiler_the_blocks_stay_in_the_vm_or_the_build_fails(monkeyp
     assert "no C compiler" in fallback.ocp.evaluation.detail
     with pytest.raises(CompilationError, match="no C compiler"):
         Planner(planner.robot, 4, PlannerOptions(compiled=True)).built_nlp(problem)
+
+
+def test_planner_node_with_compiled_nlp_plans_the_interpreted_plan(ros, two_plans):
+    """planner_node's compiled_nlp parameter: its NLP is compiled, and a request
+    gets the Planner's interpreted plan (same iterations, J to 1e-9)."""
+    from rclpy.parameter import Parameter
+    from test_nodes import FRAME, Graph
+
+    from ctcr_planner.nodes.plan_messages import request_from_problem
+    interpreted = two_plans[False][1]
+    graph = Graph(ros, sim=False, planner=[
+        Parameter("robot_file", value=str(ROBOTS / "two_tubes.yaml")),
+        Parameter("compiled_nlp", value=True), Parameter("intervals", value=4)])
+    assert ros.spin_until(graph.planner.solver_ready.is_set, 120.0), "solver never ready"
+    built = graph.planner._planners[4]._built.values()
+    assert built and all(b.ocp.evaluation.compiled for b in built)
+    request = request_from_problem(two_tube_problem(), 4, FRAME)
+    request.request_id, request.time_limit = "compiled", 120.0
+    graph.publish("plan_request", request)
+    result = graph.next_result(120.0)
+    assert result.status == interpreted.status.value, result.message
+    assert result.iterations == interpreted.iterations
+    assert abs(result.objective - interpreted.objective) <= 1e-9

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from std_msgs.msg import Header
 
-from ctcr_planner.ocp import Planner, PlanProblem, PlanResult, PlanStatus
+from ctcr_planner.ocp import Planner, PlannerOptions, PlanProblem, PlanResult, PlanStatus
 
 from .execution import NS, ns_stamp, stamp_ns, trajectory_profile
 from .markers import plan_markers
@@ -133,7 +133,7 @@ class PlanQueue:
         start = time.monotonic()
         try:
             for intervals in sorted(self._default_intervals()):
-                self._planner(intervals).built_nlp(PlanProblem(
+                built = self._planner(intervals).built_nlp(PlanProblem(
                     np.zeros(2 * self.n_tubes), np.zeros(3), volume_measure=measure,
                     terminal_mode=TERMINAL_MODES[self._parameter("terminal_mode")]))
         except Exception as exc:  # noqa: BLE001 -- a request then builds (and reports) it
@@ -143,7 +143,8 @@ class PlanQueue:
         else:
             self.diagnostics.solver = "ready"
             self.get_logger().info(f"solver ready (m = {sorted(self._default_intervals())}, "
-                                   f"{measure.name.lower()}) in {time.monotonic() - start:.2f} s")
+                                   f"{measure.name.lower()}, {_evaluation(built.ocp.evaluation)}) "
+                                   f"in {time.monotonic() - start:.2f} s")
             return True
         finally:
             self.solver_ready.set()
@@ -159,7 +160,8 @@ class PlanQueue:
         tens of MB, and m may be anything up to MAX_INTERVALS."""
         planner = self._planners.get(intervals)
         if planner is None:
-            planner = Planner(self.robot, intervals=intervals, share_builds=True)
+            options = PlannerOptions(compiled=None if self._parameter("compiled_nlp") else False)
+            planner = Planner(self.robot, intervals=intervals, options=options, share_builds=True)
         keep = self._default_intervals() | {intervals}
         self._planners = {m: p for m, p in self._planners.items() if m in keep}
         self._planners[intervals] = planner
@@ -236,3 +238,11 @@ class PlanQueue:
 
     def _cancel(self, job: PlanJob, reason: str) -> None:
         self._answer(job, PlanResult(PlanStatus.CANCELLED, reason, request_id=job.request_id))
+
+
+def _evaluation(evaluation) -> str:
+    """How the NLP's node blocks are evaluated, for the log (compiled_nlp)."""
+    if not evaluation.compiled:
+        return f"NLP in CasADi's VM: {evaluation.detail}"
+    return "NLP compiled" + (" (cache hit)" if evaluation.cache_hit
+                             else f" in {evaluation.compile_seconds:.1f} s")
