@@ -321,7 +321,12 @@ def test_the_plan_action_from_another_process(process_env, ros_domain, tmp_path,
                                            PlanResult.STATUS_SUCCEEDED), result.message
         assert spin_until(lambda: any(r.request_id == "fast" for r in results))
         assert result == next(r for r in results if r.request_id == "fast")
-        assert [p.iteration for p in feedback["fast"]] == list(range(result.iterations + 1))
+        # every iteration's feedback in order; rclpy's ActionClient drops feedback that arrives
+        # after the goal's result (a separate DDS entity: a clean run lost the last 4 of 15), so
+        # the feedback is a non-empty prefix of the iterations
+        iterations = [p.iteration for p in feedback["fast"]]
+        assert iterations and iterations == list(range(len(iterations)))
+        assert len(iterations) <= result.iterations + 1
 
         third = send(slow_request("cancelled"))
         assert spin_until(lambda: feedback["cancelled"]), "no feedback of the third goal"
