@@ -20,7 +20,7 @@ from collections.abc import Callable
 import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseStamped
-from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -61,13 +61,16 @@ class GraphUser:
         self.statuses: list[ExecutionStatus] = []
         self.results: list[PlanResult] = []
         self.trajectories: list[JointTrajectory] = []
+        self.joint_state_matches = 0   # joint_states publishers (sims) matched, in all
         for msg_type, topic, kept, qos in (
-                (JointState, "joint_states", self.joint_states, STREAM),
                 (PoseStamped, "tip_pose", self.tips, STREAM),
                 (ExecutionStatus, "execution_status", self.statuses, KEEP_ALL),
                 (PlanResult, "plan_result", self.results, KEEP_ALL),
                 (JointTrajectory, "planned_trajectory", self.trajectories, KEEP_ALL)):
             node.create_subscription(msg_type, topic, kept.append, qos)
+        node.create_subscription(JointState, "joint_states", self.joint_states.append, STREAM,
+                                 event_callbacks=SubscriptionEventCallbacks(
+                                     matched=self._on_joint_state_match))
         self.request_matches = 0   # subscriptions the request publisher has matched, in all
         self.requests = node.create_publisher(
             PlanRequest, "plan_request", QOS["plan_request"],
@@ -75,6 +78,9 @@ class GraphUser:
 
     def _on_request_match(self, info) -> None:
         self.request_matches = info.total_count
+
+    def _on_joint_state_match(self, info) -> None:
+        self.joint_state_matches = info.total_count
 
     def wait(self, condition: Callable[[], bool], what: str) -> None:
         assert self.spin_until(condition, self.timeout), f"timed out waiting for {what}"

@@ -138,8 +138,10 @@ def test_a_restarted_sim_ignores_the_latched_plan_and_starts_from_its_initial_st
         ros_localhost, process_env, tmp_path):
     """The planner's last trajectory is latched (transient_local); the restarted sim subscribes
     volatile, so it never sees it: it holds its configured initial state until a new plan. That
-    plan is requested while the new sim starts, once the old sim's last state is older than
-    state_max_age: it waits for the new sim's first state, is planned from it and executed."""
+    plan is requested once the old sim's last state is older than state_max_age and the user's
+    joint_states subscription has matched the new sim (joint_states is volatile: the user sees
+    only what comes after its match, and a clean CI run matched only after the execution): the
+    planner takes the new sim's state (waiting for it if it has none yet), not the stale one."""
     initial = configured_initial_joints()
     with Nodes(ros_localhost, process_env, tmp_path) as nodes:
         user = nodes.user()
@@ -150,6 +152,7 @@ def test_a_restarted_sim_ignores_the_latched_plan_and_starts_from_its_initial_st
         restarted = nodes.kill(sim)
         ros_localhost.spin_for(STATE_MAX_AGE)   # the planner's state (the old sim's) is stale now
         nodes.start("sim_node", *SIM_ARGS)
+        user.wait(lambda: user.joint_state_matches >= 2, "the user's match of the new sim")
         _, new = user.plan("after-restart", TARGET_6_1)
         np.testing.assert_allclose(positions(new.points[0]), initial, atol=START_TOLERANCE, rtol=0)
         done = user.execution(new)
