@@ -59,7 +59,6 @@ class VelocityProfile:
         return self._antiderivative(t1) - self._antiderivative(t0)
 
 
-
 @dataclass
 class Execution:
     """A trajectory being executed (or waiting for its start): its profile, stamp, first and last
@@ -120,10 +119,14 @@ class CommandedMotion:
         self._entries = [entry for entry in self._entries if entry[0] < start]
         self._entries.append((start, profile))
 
+    def forget_before(self, t: int) -> None:
+        """Drop the trajectories replaced before ``t`` [ns] (no later time asked needs them)."""
+        while len(self._entries) > 1 and self._entries[1][0] <= t:
+            self._entries.pop(0)
+
     def displacement(self, t0: int, t1: int, width: int) -> np.ndarray:
         """int_{t0}^{t1} of the commanded joint velocity (``width`` joints; t0 <= t1, ns)."""
-        while len(self._entries) > 1 and self._entries[1][0] <= t0:
-            self._entries.pop(0)
+        self.forget_before(t0)
         total = np.zeros(width)
         ends = [start for start, _ in self._entries[1:]] + [math.inf]
         for (start, profile), end in zip(self._entries, ends):

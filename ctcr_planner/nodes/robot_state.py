@@ -57,6 +57,7 @@ class RobotStateInput:
         self._joint_controls = joints_to_controls(joints, self.n_tubes)
         self._joint_received = time.monotonic()
         self._joint_sample = (joints, stamp_ns(msg.header.stamp) or self.get_clock().now().nanoseconds)
+        self.commanded.forget_before(self._joint_sample[1])   # bounded without streamed requests
         if self._awaiting is not None:
             self._retry_awaiting()
 
