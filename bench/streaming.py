@@ -2,7 +2,7 @@
 ``streaming:=true`` and sim_node, each in its own process on a private domain.
 
     .venv/bin/python bench/streaming.py [--rate 20] [--seconds 10] [--radius 0.01] [--period 10]
-                                        [--duration 0.5] [--intervals 2] [--lookahead 0.1]
+                                        [--duration 0.5] [--intervals 2] [--lookahead 0.2]
 
 The target (Table 1 robot) circles the tip of the sim's initial state (paper 6.1's y(0)) in the
 horizontal plane, ``--radius`` m, one turn per ``--period`` s, sent as target_pose at ``--rate``

@@ -74,9 +74,7 @@ def test_a_compiled_plan_is_the_interpreted_plan(two_plans):
 
 def test_without_a_compiler_the_blocks_stay_in_the_vm_or_the_build_fails(monkeypatch, two_plans):
     monkeypatch.setenv("CC", "/nonexistent/cc")
-    planner, result = two_plans[False]
-    problem = PlanProblem(initial_controls=np.array([0.05, 0.04, 0.0, 0.0]),
-                          target_position=np.array([0.01, 0.0, 0.085]))
+    planner, problem = two_plans[False][0], two_tube_problem()
     fallback = Planner(planner.robot, 4, PlannerOptions(compiled=None)).built_nlp(problem)
     assert not fallback.ocp.evaluation.compiled
     assert "no C compiler" in fallback.ocp.evaluation.detail

@@ -18,7 +18,7 @@ import rclpy
 from ament_index_python.packages import get_package_share_directory
 from rclpy.executors import SingleThreadedExecutor
 
-from ctcr_planner.msg import ExecutionStatus, PlanRequest, PlanResult
+from ctcr_planner.msg import ExecutionStatus, PlanProgress, PlanRequest, PlanResult
 from ctcr_planner.nodes.sim_node import PAPER_INITIAL_CONTROLS
 from ctcr_planner.nodes.topics import QOS
 from ctcr_planner.ros2_run import PACKAGE, ros2_run_executable
@@ -206,8 +206,6 @@ def test_planner_node_stops_cleanly_mid_solve(signum, process_env, ros_domain, t
 def iterations_running(context, process: subprocess.Popen) -> bool:
     """Send a slow plan request (m = 60, lambda2 = 200) and return once a few of its
     PlanProgress iterations have arrived (False if none within CYCLE_TIMEOUT)."""
-    from ctcr_planner.msg import PlanProgress
-
     node = rclpy.create_node("shutdown_test_user", context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
@@ -292,8 +290,10 @@ def test_the_plan_action_from_another_process(process_env, ros_domain, tmp_path,
     spin_until = peer.spin_until
     client = ActionClient(peer.node, Plan, PLAN_ACTION,
                           feedback_sub_qos_profile=QOS["plan_progress"])
-    results, feedback = [], {}
+    results, feedback, progress = [], {}, []
     peer.node.create_subscription(PlanResult, "plan_result", results.append, QOS["plan_result"])
+    peer.node.create_subscription(PlanProgress, "plan_progress", progress.append,
+                                  QOS["plan_progress"])
 
     def send(request):
         kept = feedback.setdefault(request.request_id, [])
@@ -309,6 +309,7 @@ def test_the_plan_action_from_another_process(process_env, ros_domain, tmp_path,
 
     try:
         assert spin_until(client.server_is_ready), log.read_text()
+        assert spin_until(lambda: peer.node.count_publishers("/plan_progress") > 0)
         first = send(slow_request("first"))
         assert spin_until(lambda: feedback["first"]), "no feedback of the running goal"
         fast = slow_request("fast")
@@ -324,9 +325,13 @@ def test_the_plan_action_from_another_process(process_env, ros_domain, tmp_path,
         # every iteration's feedback in order; rclpy's ActionClient drops feedback that arrives
         # after the goal's result (a separate DDS entity: a clean run lost the last 4 of 15), so
         # the feedback is a non-empty prefix of the iterations
+        # every iteration on plan_progress; the feedback in order, a non-empty prefix of them
+        def published():
+            return [p.iteration for p in progress if p.request_id == "fast"]
+        assert spin_until(lambda: len(published()) >= result.iterations + 1)
+        assert published() == list(range(result.iterations + 1))
         iterations = [p.iteration for p in feedback["fast"]]
-        assert iterations and iterations == list(range(len(iterations)))
-        assert len(iterations) <= result.iterations + 1
+        assert iterations and iterations == published()[:len(iterations)]
 
         third = send(slow_request("cancelled"))
         assert spin_until(lambda: feedback["cancelled"]), "no feedback of the third goal"

@@ -153,7 +153,7 @@ def test_obstacle_sets_round_trip_every_kind():
                    Cylinder([0, -0.02, 0.1], 0.003, 0.02, quaternion), vessel])
     back = scene_from_message(obstacle_message(scene, Header(frame_id=FRAME)), FRAME)
     points = np.random.default_rng(0).uniform(-0.03, 0.03, (200, 3)) + [0, 0, 0.1]
-    for a, b in zip(scene.obstacles, back.obstacles):
+    for a, b in zip(scene.obstacles, back.obstacles, strict=True):
         assert type(a) is type(b)
         np.testing.assert_allclose(a.signed_distance(points), b.signed_distance(points), atol=1e-12)
     with pytest.raises(InvalidProblem, match="frame"):

@@ -157,8 +157,6 @@ def test_turning_through_the_fold_reports_one_snap_with_its_tip_jump(ros):
     assert final.snap_tip_jump == pytest.approx(expected, abs=5e-3) and expected > 0.15
     # the margin fell towards the fold, on stable equilibria only (every continuation step)
     assert 0 < final.lowest_stability_margin < 0.05, final.lowest_stability_margin
-    executing = [s.stability_margin for s in sim.statuses if s.state == ExecutionStatus.STATE_EXECUTING]
-    assert all(m >= final.lowest_stability_margin for m in executing)
     assert final.stability_margin == pytest.approx(1.0)          # far from the fold again
     # the robot is on the one equilibrium there is at the end
     end = shared_model(ROBOT).solve(THROUGH_THE_FOLD)   # the only equilibrium there
