@@ -70,7 +70,8 @@ def closest_points_on_triangles(p, a, b, c) -> np.ndarray:
 class TriangleMesh:
     """Vertices (V, 3) [m] in the mesh frame, triangles (T, 3) vertex indices, pose (center,
     orientation (x, y, z, w)). Validated: finite, at least one triangle, indices in range, no
-    triangle of zero area."""
+    triangle of zero area. ``shape_key``: a digest of vertices and triangles (not the pose), the
+    same for meshes of one shape."""
 
     vertices: np.ndarray
     triangles: np.ndarray
@@ -106,7 +107,6 @@ class TriangleMesh:
         corners = np.stack([a, b, c], axis=1)
         centroids = corners.mean(axis=1)
         object.__setattr__(self, "_corners", corners)
-        object.__setattr__(self, "_centroids", centroids)
         object.__setattr__(self, "_tree", cKDTree(centroids))
         object.__setattr__(self, "_reach", float(np.linalg.norm(corners - centroids[:, None],
                                                                  axis=2).max()))
@@ -115,12 +115,8 @@ class TriangleMesh:
         _, counts = np.unique(edges, axis=0, return_counts=True)
         object.__setattr__(self, "closed", bool(np.all(counts == 2)))
         object.__setattr__(self, "_bins", _TriangleBins(corners))
-
-    @property
-    def shape_key(self) -> str:
-        """A digest of vertices and triangles (not the pose): meshes of one shape share it."""
         digest = hashlib.sha256(self.vertices.tobytes() + self.triangles.tobytes())
-        return digest.hexdigest()[:16]
+        object.__setattr__(self, "shape_key", digest.hexdigest()[:16])
 
     def to_local(self, points) -> np.ndarray:
         """Points (P, 3) of the base frame in the mesh frame."""

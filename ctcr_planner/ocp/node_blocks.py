@@ -175,19 +175,18 @@ def chain_blocks(ocp, name: str) -> NodeBlocks:
 def evaluated_blocks(ocp, node: ca.Function, mode: str):
     """(NodeBlocks, Evaluation) for the evaluation ``mode`` of ``model.compiled.requested``: the
     chain blocks compiled (one library each, cached by the hash of their C: the robot's
-    parameters are constants in them), else the SX blocks in CasADi's VM."""
-    interpreted = sx_blocks(node)
+    parameters are constants in them), else the SX blocks in CasADi's VM (built only then: their
+    Hessian is most of an NLP build)."""
     if mode == "interpreted":
-        return interpreted, compiled.Evaluation(False, f"{compiled.SWITCH}=0 or compiled=False")
+        return sx_blocks(node), compiled.Evaluation(False, f"{compiled.SWITCH}=0 or compiled=False")
     chained = chain_blocks(ocp, f"ocp_node_N{ocp.model.n_tubes}")
     # The values with finite-difference derivatives *declared*: nlpsol builds (never calls) a
     # gradient of f and g for the multipliers of p, which a library without derivatives fails.
     options = [{"enable_fd": True}, {}, {}, {}]
-    pairs = [compiled.evaluate(c, mode, vm, options=o)
-             for c, vm, o in zip(chained.functions(), interpreted.functions(), options)]
+    pairs = [compiled.evaluate(c, mode, options=o) for c, o in zip(chained.functions(), options)]
     evaluations = [evaluation for _, evaluation in pairs]
     if not all(evaluation.compiled for evaluation in evaluations):
-        return interpreted, next(e for e in evaluations if not e.compiled)
+        return sx_blocks(node), next(e for e in evaluations if not e.compiled)
     evaluation = compiled.Evaluation(
         True, ", ".join(e.detail for e in evaluations),
         cache_hit=all(e.cache_hit for e in evaluations),
