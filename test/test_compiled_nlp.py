@@ -11,6 +11,7 @@ import pytest
 from ctcr_planner.model import KinematicsModel, load_robot
 from ctcr_planner.model.compiled import CompilationError
 from ctcr_planner.ocp import Planner, PlannerOptions, PlanProblem, Weights
+from ctcr_planner.ocp.examples import EXAMPLES_DIR, load_example
 from ctcr_planner.ocp.nlp import TranscribedOcp
 from ctcr_planner.ocp.node_blocks import chain_blocks, sx_blocks
 from ctcr_planner.ocp.problem import VolumeMeasure
@@ -70,6 +71,19 @@ def test_a_compiled_plan_is_the_interpreted_plan(two_plans):
     assert a.iterations == b.iterations
     assert abs(a.objective - b.objective) <= 1e-9
     assert np.abs(a.controls - b.controls).max() <= 1e-8
+
+
+def test_an_iteration_evaluates_each_derivative_once():
+    """IPOPT's fixed variables y(t_0) without bound multipliers (solver.IPOPT_OPTIONS): with them,
+    an iteration of the 6.1 plan (m = 10) evaluates the gradient twice."""
+    example = load_example(EXAMPLES_DIR / "6_1_ftl_deviation.yaml", ["lambda2=50"])
+    planner = Planner(example.robot, example.intervals, PlannerOptions(compiled=False))
+    result = planner.solve(example.problem)
+    stats = planner.built_nlp(example.problem).cold.stats()
+    assert result.status.has_plan and stats["iter_count"] == result.iterations >= 5
+    assert stats["n_call_nlp_grad_f"] <= stats["iter_count"] + 2
+    assert stats["n_call_nlp_jac_g"] <= stats["iter_count"] + 2
+    assert stats["n_call_nlp_hess_l"] == stats["iter_count"]
 
 
 def test_without_a_compiler_the_blocks_stay_in_the_vm_or_the_build_fails(monkeypatch, two_plans):

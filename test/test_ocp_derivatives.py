@@ -65,6 +65,18 @@ def test_gradient_matches_finite_differences(ocp):
     assert np.abs(exact - fd).max() <= 1e-5 * max(1.0, np.abs(exact).max())
 
 
+def test_the_derivative_functions_return_the_nlp_values(ocp):
+    """grad_f and jac_g return f and g from their own blocks (issue 17): the NLP's f and g."""
+    w, p = random_point(ocp, np.random.default_rng(5))
+    values = ca.Function("values", [ocp.nlp["x"], ocp.nlp["p"]], [ocp.nlp["f"], ocp.nlp["g"]])
+    f, g = (np.asarray(v).ravel() for v in values(w, p))
+    f_with_gradient = np.asarray(ocp.derivatives["grad_f"](w, p)[0]).ravel()
+    g_with_jacobian = np.asarray(ocp.derivatives["jac_g"](w, p)[0]).ravel()
+    assert f.size == 1 and g.size == ocp.n_g and np.abs(g).max() > 1e-3
+    np.testing.assert_allclose(f_with_gradient, f, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(g_with_jacobian, g, rtol=1e-13, atol=1e-13)
+
+
 def test_constraint_jacobian_matches_finite_differences(ocp):
     w, p = random_point(ocp, np.random.default_rng(2))
     g = ca.Function("g", [ocp.nlp["x"], ocp.nlp["p"]], [ocp.nlp["g"]])

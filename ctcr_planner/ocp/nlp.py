@@ -121,21 +121,23 @@ class TranscribedOcp:
 
         f_nodes, g_nodes = self.blocks.values.map(m + 1)(*node_args)
         report = node.map(m + 1)(*node_args)[2:]
-        if self._clearance is not None:
-            g_nodes = ca.vertcat(g_nodes, self._clearance[0].map(m + 1)(Z, p_global))
+        g_nodes = self._with_clearance_rows(g_nodes, Z, p_global)
         f_intervals, *interval_report = interval.map(m)(*interval_args)
         rate_jacobian = self._rate_jacobian()
-        g = ca.vertcat(ca.vec(g_nodes), ca.mtimes(rate_jacobian, w))
+        rates = ca.mtimes(rate_jacobian, w)
+        g = ca.vertcat(ca.vec(g_nodes), rates)
         f = ca.sum2(f_nodes) + ca.sum2(f_intervals)
         self.nlp = {"x": w, "p": p, "f": f, "g": g}
 
-        grad = self._gradient(interval, node_args, interval_args)
-        jac = self._jacobian(node_args, rate_jacobian)
+        f_from_gradient, grad = self._gradient(interval, node_args, interval_args, f_intervals)
+        g_from_jacobian, jac = self._jacobian(node_args, rate_jacobian, rates)
         mu_nodes = ca.reshape(lam_g[:self.n_node_rows * (m + 1)], self.n_node_rows, m + 1)
         hess = self._hessian(interval, node_args, interval_args, lam_f, mu_nodes)
         self.derivatives = {
-            "grad_f": ca.Function("nlp_grad_f", [w, p], [f, grad], ["x", "p"], ["f", "grad_f_x"]),
-            "jac_g": ca.Function("nlp_jac_g", [w, p], [g, jac], ["x", "p"], ["g", "jac_g_x"]),
+            "grad_f": ca.Function("nlp_grad_f", [w, p], [f_from_gradient, grad], ["x", "p"],
+                                  ["f", "grad_f_x"]),
+            "jac_g": ca.Function("nlp_jac_g", [w, p], [g_from_jacobian, jac], ["x", "p"],
+                                 ["g", "jac_g_x"]),
             "hess_lag": ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [ca.triu(hess)],
                                     ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]),
         }
@@ -259,28 +261,38 @@ class TranscribedOcp:
                 vals += [1.0, -m, m]
         return ca.DM.triplet(rows, cols, ca.DM(vals), m * nc, L.size)
 
-    def _gradient(self, interval, node_args, interval_args):
-        """grad f: node gradients on z_k, interval gradients added to z_k, z_{k+1} and v_k."""
+    def _gradient(self, interval, node_args, interval_args, f_intervals):
+        """(f, grad f): node gradients on z_k, interval gradients added to z_k, z_{k+1} and v_k;
+        f from the node gradient blocks (their values) and the intervals' ``f_intervals``."""
         nz, m = self.variables.nz, self.intervals
         za, zb, v = interval.sx_in(0), interval.sx_in(1), interval.sx_in(2)
         f_int = interval(*interval.sx_in())[0]
         interval_grad = ca.Function("ocp_interval_grad", interval.sx_in(),
                                     [ca.gradient(f_int, za), ca.gradient(f_int, zb), ca.gradient(f_int, v)])
-        G = self.blocks.gradient.map(m + 1)(*node_args)
+        f_nodes, G = self.blocks.gradient.map(m + 1)(*node_args)
         Ga, Gb, Gv = interval_grad.map(m)(*interval_args)
         zero = ca.MX(nz, 1)
         G = G + ca.horzcat(Ga, zero) + ca.horzcat(zero, Gb)
-        return ca.vertcat(ca.vec(G), ca.vec(Gv))
+        return ca.sum2(f_nodes) + ca.sum2(f_intervals), ca.vertcat(ca.vec(G), ca.vec(Gv))
 
-    def _jacobian(self, node_args, rate_jacobian):
-        """Jacobian of g: block diagonal over the nodes, then the constant rate rows."""
+    def _with_clearance_rows(self, g_nodes, Z, p_global):
+        """The node rows ``g_nodes`` ((rows of a node) x (m+1)) with the clearance rows below."""
+        if self._clearance is None:
+            return g_nodes
+        return ca.vertcat(g_nodes, self._clearance[0].map(self.intervals + 1)(Z, p_global))
+
+    def _jacobian(self, node_args, rate_jacobian, rates):
+        """(g, Jacobian of g): block diagonal over the nodes, then the constant rate rows; g from
+        the node Jacobian blocks (their values), the clearance rows and the ``rates`` rows."""
         m, L = self.intervals, self.variables
-        blocks = ca.horzsplit(self.blocks.jacobian.map(m + 1)(*node_args), L.nz)
+        g_nodes, J = self.blocks.jacobian.map(m + 1)(*node_args)
+        g_nodes = self._with_clearance_rows(g_nodes, node_args[0], node_args[3])
+        blocks = ca.horzsplit(J, L.nz)
         if self._clearance is not None:
             rows = ca.horzsplit(self._clearance[1].map(m + 1)(node_args[0], node_args[3]), L.nz)
             blocks = [ca.vertcat(block, row) for block, row in zip(blocks, rows)]
         node_rows = ca.horzcat(ca.diagcat(*blocks), ca.MX(self.n_node_rows * (m + 1), L.size - L.n_z))
-        return ca.vertcat(node_rows, rate_jacobian)
+        return ca.vertcat(ca.vec(g_nodes), rates), ca.vertcat(node_rows, rate_jacobian)
 
     def _hessian(self, interval, node_args, interval_args, lam_f, mu_nodes):
         """Hessian of the Lagrangian lam_f f + lam_g . g: block tridiagonal in the stages (the

@@ -27,8 +27,10 @@ from .chain import Chain, stage_derivatives
 @dataclass(frozen=True)
 class NodeBlocks:
     """Functions of one node (z_k, p_node, node_weight, p_global): ``values`` -> (f_k, g_k),
-    ``gradient`` -> grad f_k (nz), ``jacobian`` -> d g_k / dz_k, ``hessian`` (.., sigma, mu) ->
-    d2 (sigma f_k + mu . g_k) / dz_k2."""
+    ``gradient`` -> (f_k, grad f_k (nz)), ``jacobian`` -> (g_k, d g_k / dz_k), ``hessian``
+    (.., sigma, mu) -> d2 (sigma f_k + mu . g_k) / dz_k2. The derivative blocks return their
+    values as well: IPOPT asks for (f, grad f) and (g, d g/dw) at once, and the values are a by-product
+    of the derivatives (one forward pass, not two)."""
 
     values: ca.Function
     gradient: ca.Function
@@ -47,8 +49,8 @@ def sx_blocks(node: ca.Function) -> NodeBlocks:
     sigma, mu = ca.SX.sym("sigma"), ca.SX.sym("mu", g.numel())
     return NodeBlocks(
         ca.Function("ocp_node_values", inputs, [f, g]),
-        ca.Function("ocp_node_grad", inputs, [ca.gradient(f, z)]),
-        ca.Function("ocp_node_jac", inputs, [ca.jacobian(g, z)]),
+        ca.Function("ocp_node_grad", inputs, [f, ca.gradient(f, z)]),
+        ca.Function("ocp_node_jac", inputs, [g, ca.jacobian(g, z)]),
         ca.Function("ocp_node_hess", inputs + [sigma, mu],
                     [ca.hessian(sigma * f + ca.dot(mu, g), z)[0]]))
 
@@ -167,8 +169,8 @@ def chain_blocks(ocp, name: str) -> NodeBlocks:
     sigma, mu = ca.MX.sym("sigma"), ca.MX.sym("mu", g.size)
     return NodeBlocks(
         ca.Function(f"{name}_values", inputs, [f.value, g.value]),
-        ca.Function(f"{name}_grad", inputs, [chain.gradient(f)]),
-        ca.Function(f"{name}_jac", inputs, [g.sensitivity]),
+        ca.Function(f"{name}_grad", inputs, [f.value, chain.gradient(f)]),
+        ca.Function(f"{name}_jac", inputs, [g.value, g.sensitivity]),
         ca.Function(f"{name}_hess", inputs + [sigma, mu], [chain.hessian([(f, sigma), (g, mu)])]))
 
 

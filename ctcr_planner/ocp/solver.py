@@ -22,7 +22,12 @@ from .result import PlanStatus, SolveProgress
 # would leave the robot visibly off its equilibrium; 1e-10 gives node states that the stand-alone
 # forward kinematics reproduces to ~1e-10 m. mu_strategy adaptive: 12-15 iterations on 6.1 where
 # the monotone (Fiacco-McCormick) rule needs 16-18, and up to 256 for lambda2 = 200.
+# fixed_variable_treatment make_parameter_nodual: y(t_0), fixed by its bounds (8), is taken out of
+# the NLP as with IPOPT's default make_parameter, but without the bound multipliers of the fixed
+# variables, which cost one extra gradient evaluation per iteration (22 instead of 11 on the 6.1
+# plan); the iterates are the same to the last digit, and no caller uses those multipliers.
 IPOPT_OPTIONS = {
+    "fixed_variable_treatment": "make_parameter_nodual",
     "tol": 1e-8,
     "constr_viol_tol": 1e-10,
     "acceptable_tol": 1e-6,
