@@ -4,13 +4,12 @@
 
 Prints the CPU line; the one-off build of the compiled node blocks (``PlannerOptions(compiled=
 True)``) of the 6.1 plan and of N = 2 and 4 into a fresh cache directory (compile time), then the
-cache hit of a second Planner; the 6.1 plan (bench/ocp.py's case: Table 1, lambda2 = 50,
-m = 10, FTL deviation)
-cold and warm (from lambda2 = 100), compiled against interpreted: CPU of ``Planner.solve``
-(verification included) and of its NLP function evaluations (the rest is IPOPT, MUMPS and
-Python), the best of ``--rounds`` interleaved rounds,
-iterations and the J difference; then the cold plan for m = 5..80 and for N = 2..4 tubes (a
-reach-by-penalty request on each robot, m = 10).
+cache hit of a second Planner and of another robot with two tubes (the C holds no robot); the 6.1
+plan (bench/ocp.py's case: Table 1, lambda2 = 50, m = 10, FTL deviation) cold and warm (from
+lambda2 = 100), compiled against interpreted: CPU of ``Planner.solve`` (verification included)
+and of its NLP function evaluations (the rest is IPOPT, MUMPS and Python), the best of
+``--rounds`` interleaved rounds, iterations and the J difference; then the cold plan for
+m = 5..80 and for N = 2..4 tubes (a reach-by-penalty request on each robot, m = 10).
 """
 
 import argparse
@@ -70,13 +69,17 @@ def report(label, best):
           f"difference {a.objective - b.objective:+.1e}")
 
 
-def one_off_build(label, robot, problem, intervals):
-    """The compiled node blocks built into an empty cache, then by a second Planner (a hit)."""
+def one_off_build(label, robot, problem, intervals, other=None):
+    """The compiled node blocks built into an empty cache, then by a second Planner (a hit), then
+    for ``other`` (name, robot with as many tubes; a hit: the C holds no robot)."""
+    builds = [("empty cache", robot), ("second Planner, same cache", robot)]
+    if other is not None:
+        builds.append((f"another robot ({other[0]}), same cache", other[1]))
     with tempfile.TemporaryDirectory() as directory:
         previous = os.environ.get("CTCR_CACHE_DIR")
         os.environ["CTCR_CACHE_DIR"] = directory
         try:
-            for cache in ("empty cache", "second Planner, same cache"):
+            for cache, robot in builds:
                 planner = Planner(robot, intervals, PlannerOptions(compiled=True))
                 tic = time.perf_counter()
                 evaluation = planner.built_nlp(problem).ocp.evaluation
@@ -114,7 +117,9 @@ def main():
     one_off_build("6.1 plan (N = 3)", example.robot, example.problem, example.intervals)
     for n in (2, 4):
         robot = load_robot(ROOT / "config" / "robots" / f"{ROBOTS[n]}.yaml")
-        one_off_build(f"N = {n} ({ROBOTS[n]})", robot, reach_problem(robot), 10)
+        other = ("high_curvature", load_robot(ROOT / "config" / "robots" / "high_curvature.yaml"))
+        one_off_build(f"N = {n} ({ROBOTS[n]})", robot, reach_problem(robot), 10,
+                      other if n == 2 else None)
     print("6.1 plan (lambda2 = 50, m = 10), CPU per plan, best of interleaved rounds:")
     pair = planners(example.robot, example.intervals)
     report("cold", compare(pair, example.problem, args.rounds))

@@ -2,6 +2,7 @@
 against CasADi's AD of the whole node (no compiler needed), and a plan with the blocks compiled
 against the same plan in the VM (same iterations, same J)."""
 
+import dataclasses
 from pathlib import Path
 
 import casadi as ca
@@ -9,11 +10,11 @@ import numpy as np
 import pytest
 
 from ctcr_planner.model import KinematicsModel, load_robot
-from ctcr_planner.model.compiled import CompilationError
+from ctcr_planner.model.compiled import CompilationError, generated_c
 from ctcr_planner.ocp import Planner, PlannerOptions, PlanProblem, Weights
 from ctcr_planner.ocp.examples import EXAMPLES_DIR, load_example
 from ctcr_planner.ocp.nlp import TranscribedOcp
-from ctcr_planner.ocp.node_blocks import chain_blocks, sx_blocks
+from ctcr_planner.ocp.node_blocks import bound, chain_blocks, sx_blocks
 from ctcr_planner.ocp.problem import VolumeMeasure
 
 ROBOTS = Path(__file__).resolve().parents[1] / "config" / "robots"
@@ -38,7 +39,7 @@ def test_chain_blocks_are_the_derivatives_of_the_whole_node(measure, terminal, s
     model = KinematicsModel(load_robot(ROBOTS / "table1.yaml"), 1, 4, compiled=False)
     ocp = TranscribedOcp(model, 2, measure, terminal, stability)
     node = ocp._node_function()
-    reference, chained = sx_blocks(node), chain_blocks(ocp, "test_chain")
+    reference, chained = sx_blocks(node), bound(chain_blocks(ocp, "test_chain"), model.params)
     rng = np.random.default_rng(3)
     args = node_point(ocp, rng)
     mu = rng.standard_normal(node.size1_out(1))
@@ -47,6 +48,30 @@ def test_chain_blocks_are_the_derivatives_of_the_whole_node(measure, terminal, s
         for a, b in zip(ours.call([*args, *extra]), theirs.call([*args, *extra])):
             a, b = np.array(ca.densify(a)), np.array(ca.densify(b))
             assert np.abs(a - b).max() <= 1e-12 * max(1.0, np.abs(b).max()), ours.name()
+
+
+def other_two_tubes():
+    """A robot of two tubes unlike two_tubes.yaml (stiffer, more curved, shorter) that can snap as
+    well (the same NLP variant: margin rows)."""
+    base = load_robot(ROBOTS / "two_tubes.yaml")
+    tubes = [dataclasses.replace(tube, K11=1.5 * tube.K11, K33=1.2 * tube.K33,
+                                 precurvature=(1.1 * tube.precurvature[0], 0.0, 0.0),
+                                 max_length=tube.max_length - 0.02) for tube in base.tubes]
+    return dataclasses.replace(base, tubes=tuple(tubes), name="other_two_tubes")
+
+
+def test_the_compiled_blocks_hold_no_robot():
+    """The C of the chain blocks is the same for two robots with N tubes (their parameters are an
+    input), and bound to each robot they differ."""
+    robots = load_robot(ROBOTS / "two_tubes.yaml"), other_two_tubes()
+    ocps = [TranscribedOcp(KinematicsModel(robot, 1, 4, compiled=False), 2,
+                           VolumeMeasure.FTL_DEVIATION, False, True) for robot in robots]
+    blocks = [chain_blocks(ocp, "test_chain") for ocp in ocps]
+    for a, b in zip(blocks[0].functions(), blocks[1].functions()):
+        assert generated_c(a) == generated_c(b), a.name()
+    args = node_point(ocps[0], np.random.default_rng(4))
+    values = [bound(block, ocp.model.params).values.call(args) for block, ocp in zip(blocks, ocps)]
+    assert np.abs(np.array(values[0][1]) - np.array(values[1][1])).max() > 1e-3
 
 
 def two_tube_problem() -> PlanProblem:
@@ -71,6 +96,24 @@ def test_a_compiled_plan_is_the_interpreted_plan(two_plans):
     assert a.iterations == b.iterations
     assert abs(a.objective - b.objective) <= 1e-9
     assert np.abs(a.controls - b.controls).max() <= 1e-8
+
+
+def test_a_second_robot_with_as_many_tubes_reuses_the_libraries(two_plans):
+    """Planned with the libraries two_plans compiled for two_tubes.yaml (a cache hit, no compiler
+    run), another two-tube robot's plan is its plan in the VM."""
+    robot, problem = other_two_tubes(), two_tube_problem()
+    plans = {}
+    for mode in (True, False):
+        planner = Planner(robot, 4, PlannerOptions(compiled=mode))
+        plans[mode] = planner.solve(problem)
+        evaluation = planner.built_nlp(problem).ocp.evaluation
+        assert evaluation.compiled == mode and evaluation.cache_hit == mode, evaluation
+    a, b = plans[True], plans[False]
+    assert a.status.has_plan and b.status.has_plan, (a.message, b.message)
+    assert a.iterations == b.iterations and abs(a.objective - b.objective) <= 1e-9
+    assert np.abs(a.controls - b.controls).max() <= 1e-8
+    reference = two_plans[False][1]
+    assert np.abs(a.controls - reference.controls).max() > 1e-3   # another robot, another plan
 
 
 def test_an_iteration_evaluates_each_derivative_once():

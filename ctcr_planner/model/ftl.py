@@ -78,15 +78,17 @@ def arc(u, s):
     return rotation, _displacement(basis, kappa2, s)
 
 
-def segment_rates(robot: Robot, y, k: int):
+def segment_rates(robot: Robot, y, k: int, params=None):
     """(u, torsion rates (alpha', beta') of (6)) in segment S_k of configuration y with beta = 0.
 
     The rates are those of eq. (6) / notes item 4 at q = identity, so u_j = 2 (B_j q) . q' of (3).
     y is FTL if all torsion rates vanish (then alpha is constant and u is the constant curvature).
+    ``params``: the tubes' parameter vector p (``equations.param_size``; symbolic for a curve of
+    any robot with N tubes), else the robot's.
     """
     n = robot.n_tubes
     x = ca.vertcat(0, 0, 0, 0, 0, 0, 1, eq.base_conditions(y, n)[7:], ca.DM.zeros(n - 1))
-    dx = eq.rhs(x, robot.params(), n, k)
+    dx = eq.rhs(x, robot.params() if params is None else params, n, k)
     q = np.array([0, 0, 0, 1.0])
     return ca.vertcat(*[2 * ca.dot(Bj @ q, dx[3:7]) for Bj in eq.B]), dx[7:]
 
@@ -127,8 +129,9 @@ def nearest_follow_the_leader(robot: Robot, y) -> np.ndarray:
     return y
 
 
-def ftl_position_function(robot: Robot) -> ca.Function:
-    """Function('ftl_position', [s, y_ftl], [r]): the curve of (13)-(14) at a scalar s >= 0.
+def ftl_position_function(robot: Robot, symbolic_params: bool = False) -> ca.Function:
+    """Function('ftl_position', [s, y_ftl], [r]): the curve of (13)-(14) at a scalar s >= 0; with
+    ``symbolic_params`` [s, y_ftl, p] -> r for any robot of N tubes, p its parameter vector.
 
     Segments from the base S_N, ..., S_1 with the arcs of :func:`arc`, starting at r(0) = 0 with
     R(0) = R_z(theta_1) (q(0) of eq. 7, notes item 1); the last arc continues beyond l_1. The data
@@ -138,11 +141,12 @@ def ftl_position_function(robot: Robot) -> ca.Function:
     """
     n = robot.n_tubes
     s, y = ca.SX.sym("s"), ca.SX.sym("y_ftl", 2 * n)
+    p = ca.SX.sym("p", eq.param_size(n)) if symbolic_params else robot.params()
     c, t = ca.cos(y[n]), ca.sin(y[n])
     R = ca.vertcat(ca.horzcat(c, -t, 0), ca.horzcat(t, c, 0), ca.horzcat(0, 0, 1))
     start, origin, segments = 0, ca.DM.zeros(3), []
     for k in range(n, 0, -1):
-        u = segment_rates(robot, y, k)[0]
+        u = segment_rates(robot, y, k, p)[0]
         segments.append(ca.vertcat(start, origin, ca.sumsqr(u), ca.vec(ca.mtimes(R, _arc_basis(u)[1]))))
         rotation, displacement = arc(u, y[k - 1])
         origin, R, start = origin + ca.mtimes(R, displacement), ca.mtimes(R, rotation), start + y[k - 1]
@@ -151,6 +155,8 @@ def ftl_position_function(robot: Robot) -> ca.Function:
         segment = segment + (s >= later[0]) * (later - earlier)
     start, origin, kappa2, basis = segment[0], segment[1:4], segment[4], ca.reshape(segment[5:], 3, 3)
     r = origin + _displacement(basis, kappa2, s - start)
+    if symbolic_params:
+        return ca.Function("ftl_position", [s, y, p], [r], ["s", "y_ftl", "p"], ["r"])
     return ca.Function("ftl_position", [s, y], [r], ["s", "y_ftl"], ["r"])
 
 
@@ -162,18 +168,24 @@ class FollowTheLeaderCurve:
     ``position(s)`` accepts a float, a numpy array (returns (n, 3), or (3,) for a scalar) or a
     CasADi SX/MX scalar or row vector (returns 3 x n, differentiable in s and y_ftl); a symbolic
     y_ftl gives a symbolic result for any s. ``casadi_function`` is :func:`ftl_position_function`.
+    ``params``: a symbolic parameter vector p of the tubes (with a symbolic y_ftl): the curve of
+    any robot with the robot's N, e.g. in compiled code shared by robots (``ocp/node_blocks.py``).
     """
 
-    def __init__(self, robot: Robot, y_ftl, tol: float = 1e-9):
+    def __init__(self, robot: Robot, y_ftl, tol: float = 1e-9, params=None):
         self.robot = robot
         self.symbolic = isinstance(y_ftl, (ca.SX, ca.MX))
+        if params is not None and not self.symbolic:
+            raise ValueError("symbolic params need a symbolic y_ftl (a numeric one is checked "
+                             "against the robot's own parameters)")
         self.y = y_ftl if self.symbolic else check_follow_the_leader(robot, y_ftl, tol)
-        self.casadi_function = ftl_position_function(robot)
+        self.casadi_function = ftl_position_function(robot, params is not None)
+        self._params = [] if params is None else [params]
 
     def position(self, s):
         if self.symbolic or isinstance(s, (ca.SX, ca.MX)):
             s = ca.vec(s).T if isinstance(s, (ca.SX, ca.MX)) else ca.DM(np.ravel(s)).T
-            return self.casadi_function.map(s.numel())(s, self.y)
+            return self.casadi_function.map(s.numel())(s, self.y, *self._params)
         s_arr = np.asarray(s, dtype=float)
         r = np.array(self.casadi_function.map(s_arr.size)(s_arr.ravel()[None, :], self.y)).T
         return r[0] if s_arr.ndim == 0 else r

@@ -59,8 +59,8 @@ PARAMETERS = (
               (0.01, 3600.0)),
     ParamSpec("compiled_nlp", False,
               "the NLP's node blocks compiled to C (PlannerOptions.compiled; falls back to CasADi's "
-              "VM without a C compiler): faster solves, but the first start per robot compiles for "
-              "5-60 s (then cached on disk)"),
+              "VM without a C compiler): faster solves, but the first start per tube count compiles "
+              "for 5-60 s (then cached on disk for every robot)"),
     ParamSpec("streaming", False,
               "streaming replanning of target_pose (teleoperation, moving targets): a new target "
               "waits for the running solve instead of preempting it (the latest queued wins); "

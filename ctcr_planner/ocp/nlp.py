@@ -190,10 +190,12 @@ class TranscribedOcp:
         outputs = self.node_outputs(y, X, S, dets, p_node, node_weight, p_global)
         return ca.Function("ocp_node", inputs, ca.cse(outputs))
 
-    def node_outputs(self, y, X, S, dets, p_node, node_weight, p_global) -> list:
+    def node_outputs(self, y, X, S, dets, p_node, node_weight, p_global, params=None) -> list:
         """[f_node, g_node, M1, w_k J1-integrand, w_k J2-inner, tip position, tip tangent] of one
         node from its controls y, nodes X, the states S at the samples
-        (``KinematicsModel.sample_expressions``) and det G at the samples (stability rows)."""
+        (``KinematicsModel.sample_expressions``) and det G at the samples (stability rows);
+        ``params``: the tubes' parameter vector (symbolic: any robot with these N tubes), else the
+        model's robot."""
         model, n = self.model, self.model.n_tubes
         G = self.parameters.split_global(p_global)
         P = self.parameters.split_node(p_node)
@@ -205,7 +207,8 @@ class TranscribedOcp:
         J1 = node_weight[0] * obj.path_tracking_integrand(
             tip_r, tip_d3, P["path_position"], P["path_tangent"], G["path_orientation_weight"], unit)
         if self.volume_measure == VolumeMeasure.FTL_DEVIATION:
-            reference_curve = FollowTheLeaderCurve(model.robot, G["reference_controls"])
+            reference_curve = FollowTheLeaderCurve(model.robot, G["reference_controls"],
+                                                   params=params)
             reference = reference_curve.position(backbone["s"])
             J2 = node_weight[0] * obj.ftl_deviation_inner(backbone["s"], backbone["r"], reference,
                                                           unit, G["distance_smoothing"])

@@ -116,9 +116,11 @@ def back_stage_derivatives(n_tubes: int) -> tuple:
 
 
 def leaf_stage(ocp) -> ca.Function:
-    """(y, vec X, vec S, det G at the samples, p_node, node_weight, p_global) -> (f_k, g_k): the
-    node's objective and rows from the states at its samples (``TranscribedOcp.node_outputs``)."""
+    """(y, vec X, vec S, det G at the samples, p_node, node_weight, p_global, p) -> (f_k, g_k):
+    the node's objective and rows from the states at its samples (``TranscribedOcp.node_outputs``)
+    for the tubes' parameters p."""
     model, n = ocp.model, ocp.model.n_tubes
+    params = ca.SX.sym("p", eq.param_size(n))
     y = ca.SX.sym("y", 2 * n)
     X = ca.SX.sym("X", model.nx * model.n_nodes)
     S = ca.SX.sym("S", model.nx * model.n_samples)
@@ -126,18 +128,20 @@ def leaf_stage(ocp) -> ca.Function:
     _, p_node, node_weight, p_global = ocp.node_symbols()
     f, g = ocp.node_outputs(y, ca.reshape(X, model.nx, model.n_nodes),
                             ca.reshape(S, model.nx, model.n_samples), dets.T, p_node,
-                            node_weight, p_global)[:2]
-    return ca.Function("ocp_leaf", [y, X, S, dets, p_node, node_weight, p_global], [f, g])
+                            node_weight, p_global, params)[:2]
+    return ca.Function("ocp_leaf", [y, X, S, dets, p_node, node_weight, p_global, params], [f, g])
 
 
 def chain_blocks(ocp, name: str) -> NodeBlocks:
-    """The blocks as MX Functions of stage calls (module docstring), named ``<name>_values`` etc."""
+    """The blocks as MX Functions of stage calls (module docstring), named ``<name>_values`` etc.,
+    with the tubes' parameter vector p (``equations.param_size``) as their last input: the same
+    Functions for every robot with the model's N tubes and discretisation (:func:`bound`)."""
     model, n = ocp.model, ocp.model.n_tubes
     grid, nx = model.grid, model.nx
     z = ca.MX.sym("z", ocp.variables.nz)
     p_node = ca.MX.sym("p_node", ocp.parameters.n_node)
     node_weight, p_global = ca.MX.sym("node_weight", 2), ca.MX.sym("p_global", ocp.parameters.n_global)
-    params = ca.DM(model.params)
+    params = ca.MX.sym("p", eq.param_size(n))
     chain = Chain(z)
     y = chain.variable(slice(0, 2 * n))
     X = [chain.variable(slice(2 * n + j * nx, 2 * n + (j + 1) * nx)) for j in range(model.n_nodes)]
@@ -164,21 +168,32 @@ def chain_blocks(ocp, name: str) -> NodeBlocks:
             dets.append(det)
         dets = dets[::-1]
     f, g = chain.call(leaf_stage(ocp), [y, X, samples, dets or [chain.constant(ca.DM(0, 1))]],
-                      [p_node, node_weight, p_global])
+                      [p_node, node_weight, p_global, params])
     inputs = [z, p_node, node_weight, p_global]
     sigma, mu = ca.MX.sym("sigma"), ca.MX.sym("mu", g.size)
     return NodeBlocks(
-        ca.Function(f"{name}_values", inputs, [f.value, g.value]),
-        ca.Function(f"{name}_grad", inputs, [f.value, chain.gradient(f)]),
-        ca.Function(f"{name}_jac", inputs, [g.value, g.sensitivity]),
-        ca.Function(f"{name}_hess", inputs + [sigma, mu], [chain.hessian([(f, sigma), (g, mu)])]))
+        ca.Function(f"{name}_values", inputs + [params], [f.value, g.value]),
+        ca.Function(f"{name}_grad", inputs + [params], [f.value, chain.gradient(f)]),
+        ca.Function(f"{name}_jac", inputs + [params], [g.value, g.sensitivity]),
+        ca.Function(f"{name}_hess", inputs + [sigma, mu, params],
+                    [chain.hessian([(f, sigma), (g, mu)])]))
+
+
+def bound(blocks: NodeBlocks, params) -> NodeBlocks:
+    """The blocks of :func:`chain_blocks` (or their compiled form) for one robot: MX Functions
+    with the NodeBlocks inputs that call them with its parameter vector ``params`` (a constant)."""
+    def bind(function: ca.Function) -> ca.Function:
+        inputs = function.mx_in()[:-1]
+        return ca.Function(function.name(), inputs, function.call([*inputs, ca.DM(params)]))
+    return NodeBlocks(*(bind(function) for function in blocks.functions()))
 
 
 def evaluated_blocks(ocp, node: ca.Function, mode: str):
     """(NodeBlocks, Evaluation) for the evaluation ``mode`` of ``model.compiled.requested``: the
-    chain blocks compiled (one library each, cached by the hash of their C: the robot's
-    parameters are constants in them), else the SX blocks in CasADi's VM (built only then: their
-    Hessian is most of an NLP build)."""
+    chain blocks compiled (one library each, cached by the hash of their C), bound to the robot's
+    parameters (:func:`bound`), else the SX blocks in CasADi's VM (built only then: their Hessian
+    is most of an NLP build). The C holds no robot: the libraries of an N, discretisation and
+    NLP variant serve every robot with N tubes (a second robot is a cache hit)."""
     if mode == "interpreted":
         return sx_blocks(node), compiled.Evaluation(False, f"{compiled.SWITCH}=0 or compiled=False")
     chained = chain_blocks(ocp, f"ocp_node_N{ocp.model.n_tubes}")
@@ -193,4 +208,4 @@ def evaluated_blocks(ocp, node: ca.Function, mode: str):
         True, ", ".join(e.detail for e in evaluations),
         cache_hit=all(e.cache_hit for e in evaluations),
         compile_seconds=sum(e.compile_seconds for e in evaluations))
-    return NodeBlocks(*(function for function, _ in pairs)), evaluation
+    return bound(NodeBlocks(*(function for function, _ in pairs)), ocp.model.params), evaluation

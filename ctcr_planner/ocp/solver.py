@@ -62,9 +62,9 @@ class PlannerOptions:
     compiled: the per-node NLP blocks (values, gradient, Jacobian, Hessian; ``node_blocks.py``)
     compiled to C (True; CompilationError if not possible), in CasADi's VM (False, the default),
     or None: compiled if a C compiler is there, unless ``CTCR_COMPILED=0`` (as the forward
-    kinematics' option, model/compiled.py). Off by default because a library is per robot and
-    NLP variant and costs 5-20 s of compiler CPU on first use (then cached on disk); both paths
-    give the same iterates to rounding.
+    kinematics' option, model/compiled.py). Off by default because a library, per tube count and
+    NLP variant (any robot, any m), costs 5-60 s of compiler CPU on first use (then cached on
+    disk); both paths give the same iterates to rounding.
     """
 
     intervals_per_segment: int = 1
