@@ -86,7 +86,7 @@ class NestedFiniteDifferenceBaseline:
             return self.FAILED_FK
         V = np.diff(Y, axis=1) * self.m                         # central differences (18)
         w = self.built.ocp.variables.pack(Y, V, X)
-        return float(self.built.ocp.terms(w, self.p)[0])
+        return float(self.built.ocp.report(w, self.p)[0])
 
     def gradient(self, z):
         f0 = self.objective(z)

@@ -75,8 +75,8 @@ class TranscribedOcp:
     Attributes: ``nlp`` (dict x, p, f, g), ``blocks`` and ``evaluation`` (the node blocks and
     how they are evaluated), ``derivatives`` (dict of nlpsol options grad_f, jac_g,
     hess_lag), ``variables``, ``parameters``, ``rows`` (slices of g per node block and for the
-    rates), ``terms`` Function (w, p) -> (J, M1, J1, J2, J3), ``tips`` Function (w, p) -> tip
-    positions and tangents (3 x (m+1)).
+    rates), ``report`` Function (w, p) -> (J, M1, J1, J2, J3, tip positions and tangents
+    (3 x (m+1) each)), one evaluation of the node Functions for all.
     """
 
     def __init__(self, model: KinematicsModel, intervals: int, volume_measure: VolumeMeasure,
@@ -146,9 +146,9 @@ class TranscribedOcp:
         swept, J3 = interval_report
         J2 = (ca.sum2(deviation) if self.volume_measure == VolumeMeasure.FTL_DEVIATION
               else ca.sum2(swept))
-        self.terms = ca.Function("ocp_terms", [w, p], [f, M1[-1], ca.sum2(J1), J2, ca.sum2(J3)],
-                                 ["w", "p"], ["J", "M1", "J1", "J2", "J3"])
-        self.tips = ca.Function("ocp_tips", [w, p], [tip_r, tip_d3], ["w", "p"], ["r", "d3"])
+        self.report = ca.Function(
+            "ocp_report", [w, p], [f, M1[-1], ca.sum2(J1), J2, ca.sum2(J3), tip_r, tip_d3],
+            ["w", "p"], ["J", "M1", "J1", "J2", "J3", "r", "d3"])
 
     def node_row_sizes(self) -> list:
         """(name, size) of the constraint rows of one node, in order: the BVP residual, the tube

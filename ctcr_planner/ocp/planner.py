@@ -370,7 +370,8 @@ class Planner:
 
     def _result(self, built: BuiltNlp, problem: PlanProblem, p, w, stats, solve_time) -> PlanResult:
         ocp = built.ocp
-        J, M1, J1, J2, J3 = (float(v) for v in ocp.terms(w, p))
+        J, M1, J1, J2, J3, tip_r, tip_d3 = (np.asarray(v) for v in ocp.report(w, p))
+        J, M1, J1, J2, J3 = (float(v.item()) for v in (J, M1, J1, J2, J3))
         if problem.path_positions is None:
             J1 = 0.0
         if problem.volume_measure == VolumeMeasure.FTL_DEVIATION and problem.reference_controls is None:
@@ -378,7 +379,6 @@ class Planner:
         Y, V, _ = ocp.variables.unpack(w)
         # IPOPT relaxes bounds by ~1e-8 relative (bound_relax_factor): project L >= 0 (9) exactly.
         Y[:self.robot.n_tubes] = np.maximum(Y[:self.robot.n_tubes], 0.0)
-        tip_r, tip_d3 = (np.asarray(v) for v in ocp.tips(w, p))
         return PlanResult(
             final_tip_position=tip_r[:, -1].copy(),
             status=PlanStatus.SOLVER_ERROR, message="", request_id=problem.request_id,
