@@ -199,30 +199,30 @@ def test_callback_reports_progress_and_can_stop_the_solve(planner, answer, statu
 
 @pytest.mark.parametrize("failure", ["no convergence", "other equilibrium", "at t_1 only"])
 def test_failed_verification_is_a_solver_error(planner, monkeypatch, failure):
-    """The forward kinematics at the nodes (called with the NLP state as X0) fails or disagrees;
-    'at t_1 only': it disagrees at the first interior node alone, by more than the verification
-    tolerance and less than the continuation check's (the verification looks at every node)."""
+    """The forward kinematics at the nodes (``solve_each`` with the NLP states as X0s) fails or
+    disagrees; 'at t_1 only': it disagrees at the first interior node alone, by more than the
+    verification tolerance and less than the continuation check's (the verification looks at every
+    node)."""
     problem = example("6_1_ftl_deviation.yaml").problem
     options = planner.options
     offset = 5 * options.verification_tolerance
     assert offset < options.continuation_tolerance
-    solve = planner.model.solve
+    solve_each = planner.model.solve_each
     disagreed = []
 
-    def failing_solve(y, X0=None):
-        backbone = solve(y, X0)
-        if X0 is None:   # the initial configuration, before the NLP
-            return backbone
-        if failure == "no convergence":
-            raise KinematicsError("no convergence")
-        if failure == "at t_1 only" and (disagreed or np.allclose(y, problem.initial_controls, rtol=0,
-                                                               atol=1e-9)):
-            return backbone   # t_0 (y(0), within IPOPT's bound relaxation) and every call after t_1's
-        disagreed.append(y)
-        backbone.r = backbone.r + offset
-        return backbone
+    def failing_solve_each(Y, X0s=None):
+        for y, backbone in zip(Y, solve_each(Y, X0s), strict=True):
+            if failure == "no convergence":
+                raise KinematicsError("no convergence")
+            if failure == "at t_1 only" and (disagreed or np.allclose(
+                    y, problem.initial_controls, rtol=0, atol=1e-9)):
+                yield backbone   # t_0 (y(0), within IPOPT's bound relaxation) and every node after t_1
+                continue
+            disagreed.append(y)
+            backbone.r = backbone.r + offset
+            yield backbone
 
-    monkeypatch.setattr(planner.model, "solve", failing_solve)
+    monkeypatch.setattr(planner.model, "solve_each", failing_solve_each)
     result = planner.solve(problem)
     assert result.status == PlanStatus.SOLVER_ERROR and "verification" in result.message, \
         result.message

@@ -245,3 +245,25 @@ class BufferedCall:
         # The buffer object must outlive the trigger, and the arrays the buffer.
         self._local.slots = slots = (varying, out, trigger, buffer, arrays)
         return slots
+
+
+class MappedCall:
+    """``function`` of n columns of its inputs in one call: ``call(n, *inputs)`` -> (n x nnz_out)
+    array, row i the output of column i. Each varying input is given flat, its n columns one after
+    the other (column-major, as horzcat); ``constants`` (input index -> value) are shared by every
+    column, not repeated. One ``Function.map(n)`` per n, built on first use (about 0.1 ms; the
+    16 last used are kept) and evaluated through a :class:`BufferedCall`, so the result is a view
+    of its buffer (copy it to keep it). Each column's output is that of ``function`` alone, bit
+    for bit: the map calls the same Function (compiled or in the VM) once per column."""
+
+    def __init__(self, function: ca.Function, constants: dict):
+        self._function, self._constants = function, constants
+        self._calls = functools.lru_cache(maxsize=16)(self._mapped)
+
+    def __call__(self, n: int, *inputs) -> np.ndarray:
+        return self._calls(n)(*inputs).reshape(n, -1)
+
+    def _mapped(self, n: int) -> BufferedCall:
+        f = self._function
+        mapped = f.map(f"{f.name()}_map{n}", "serial", n, sorted(self._constants), [])
+        return BufferedCall(mapped, self._constants)

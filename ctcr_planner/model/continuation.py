@@ -18,11 +18,18 @@ while a jump to another branch does not shrink with the step. A step of the smal
 still leaves the branch (Newton fails, lands on an unstable equilibrium, i.e. the margin crossed 0,
 or jumps) is a :class:`Snap`: the robot lands on the stable equilibrium that
 ``KinematicsModel.solve`` finds nearest its last state, and the walk goes on from there.
+
+:func:`follow_many` follows many segments (a plan's intervals) at once: step j of every segment in
+one mapped Newton call (``KinematicsModel.newton_many``; the j-th step of a segment does not depend
+on the others). A segment whose steps are all accepted on the first try is then exactly what
+:func:`follow` gives; one where a step is not (it would halve, or snap) is followed again by
+:func:`follow` from its start, so every result is :func:`follow`'s.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -86,31 +93,82 @@ def stays_on_branch(model: KinematicsModel, before: Backbone, after: Backbone | 
     return bool(moved <= MAX_BRANCH_JUMP * model.moment_scale)
 
 
+class _Walk:
+    """The state of one :func:`follow`: the segment from ``start.y`` to ``y_end``, the regular and
+    the current step (fractions of the segment), how far it got (``done``) and what it found."""
+
+    def __init__(self, model: KinematicsModel, start: Backbone, y_end, steps: int | None):
+        self.y_start, self.y_end = np.asarray(start.y, float), np.asarray(y_end, float)
+        self.regular = 1.0 / (steps or regular_steps(model.n_tubes, self.y_end - self.y_start))
+        self.smallest = self.regular * 2.0 ** -MAX_HALVINGS
+        self.result = Followed(start)
+        self.done, self.step = 0.0, self.regular
+
+    @property
+    def finished(self) -> bool:
+        return self.done >= 1.0
+
+    def next_controls(self) -> tuple[float, np.ndarray]:
+        """(fraction, controls) of the next step at the current step size."""
+        fraction = min(self.done + self.step, 1.0)
+        if 1.0 - fraction < 1e-12:
+            fraction = 1.0
+        return fraction, self.y_start + fraction * (self.y_end - self.y_start)
+
+    def take(self, model: KinematicsModel, fraction: float, y, candidate: Backbone | None,
+             on_branch: bool) -> None:
+        """Go on from a Newton ``candidate`` at the next step (``on_branch``: it stays on the
+        branch, :func:`stays_on_branch`): accept it and grow the step back, or halve the step and
+        try again, or at the smallest step record a snap and land where ``model.solve`` does."""
+        current = self.result.backbone
+        if on_branch:
+            self.step = min(2.0 * self.step, self.regular)
+        elif self.step > self.smallest:
+            self.step /= 2.0
+            return
+        else:
+            candidate = model.solve(y, X0=current.X)
+            self.result.snaps.append(Snap(fraction, y, current, candidate))
+        self.result.backbone, self.done = candidate, fraction
+        self.result.fractions.append(fraction)
+        self.result.margins.append(candidate.stability_margin)
+
+
 def follow(model: KinematicsModel, start: Backbone, y_end, steps: int | None = None) -> Followed:
     """Follow the equilibrium ``start`` along the straight line of controls from ``start.y`` to
     ``y_end`` (module docstring) in ``steps`` regular steps (None: :func:`regular_steps`), halved
     where needed. Raises KinematicsError only if no equilibrium is found where the branch ends."""
-    y_start, y_end = np.asarray(start.y, float), np.asarray(y_end, float)
-    regular = 1.0 / (steps or regular_steps(model.n_tubes, y_end - y_start))
-    smallest = regular * 2.0 ** -MAX_HALVINGS
-    result = Followed(start)
-    done, step = 0.0, regular
-    while done < 1.0:
-        fraction = min(done + step, 1.0)
-        if 1.0 - fraction < 1e-12:
-            fraction = 1.0
-        y = y_start + fraction * (y_end - y_start)
-        current = result.backbone
+    walk = _Walk(model, start, y_end, steps)
+    while not walk.finished:
+        fraction, y = walk.next_controls()
+        current = walk.result.backbone
         candidate = model.newton(y, model.beta0(current))
-        if stays_on_branch(model, current, candidate):
-            step = min(2.0 * step, regular)
-        elif step > smallest:
-            step /= 2.0
-            continue
-        else:
-            candidate = model.solve(y, X0=current.X)
-            result.snaps.append(Snap(fraction, y, current, candidate))
-        result.backbone, done = candidate, fraction
-        result.fractions.append(fraction)
-        result.margins.append(candidate.stability_margin)
-    return result
+        walk.take(model, fraction, y, candidate, stays_on_branch(model, current, candidate))
+    return walk.result
+
+
+def follow_many(model: KinematicsModel, starts, ends, steps: int | None = None
+                ) -> Iterator[Followed]:
+    """:func:`follow` of each segment from ``starts[i]`` (a Backbone) to the controls ``ends[i]``
+    (module docstring), as an iterator over the segments in order. The steps every segment
+    accepts on the first try run at once, a step of all segments per mapped Newton call; a
+    segment where one is not is followed again by :func:`follow` when it is reached, so a
+    KinematicsError (no equilibrium where its branch ends) arises at that segment, after the
+    segments before it. Ends that are not finite or have negative lengths raise at once
+    (``KinematicsModel.checked_controls``: the message names the segment)."""
+    starts, ends = list(starts), model.checked_controls(ends)
+    walks = [_Walk(model, start, end, steps) for start, end in zip(starts, ends, strict=True)]
+    redo, active = set(), list(range(len(walks)))
+    while active:
+        trials = [walks[i].next_controls() for i in active]
+        candidates = model.newton_many([y for _, y in trials],
+                                       [model.beta0(walks[i].result.backbone) for i in active])
+        for i, (fraction, y), candidate in zip(active, trials, candidates):
+            walk = walks[i]
+            if stays_on_branch(model, walk.result.backbone, candidate):
+                walk.take(model, fraction, y, candidate, on_branch=True)
+            else:
+                redo.add(i)
+        active = [i for i in active if i not in redo and not walks[i].finished]
+    return (follow(model, start, end, steps) if i in redo else walks[i].result
+            for i, (start, end) in enumerate(zip(starts, ends)))

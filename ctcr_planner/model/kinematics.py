@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Iterator
 
 import casadi as ca
 import numpy as np
@@ -83,6 +84,7 @@ class KinematicsModel:
         self._fk, self.evaluation = _fk_evaluation(self.grid, tol, max_iter,
                                                    compiled_numerics.requested(compiled))
         self._fk_call = compiled_numerics.BufferedCall(self._fk, {2: self.params})
+        self._fk_columns = compiled_numerics.MappedCall(self._fk, {2: self.params})
 
     # ---- symbolic building blocks -------------------------------------------------------------
 
@@ -170,6 +172,11 @@ class KinematicsModel:
             self._check_values(y[None, :], numbered=False)                 # raises, with why
         return y
 
+    def checked_controls(self, Y, numbered: bool = True) -> np.ndarray:
+        """Y as a float array of rows of controls (m x 2N), each finite with L >= 0, else
+        KinematicsError about the first bad row (``numbered``: its index is in the message)."""
+        return self._check_values(self._rows(Y, 2 * self.n_tubes, "Y"), numbered)
+
     def _check_values(self, Y: np.ndarray, numbered: bool = True) -> np.ndarray:
         """Y (m x 2N) if every row is finite with L >= 0, else KinematicsError about the first
         bad row (``numbered``: its index is in the message)."""
@@ -201,21 +208,41 @@ class KinematicsModel:
 
     def solve_many(self, Y) -> list[Backbone]:
         """:meth:`solve` of every row of Y (m x 2N controls, each from beta(0) = 0), the input
-        checked at once: workspace sampling, the ``fk`` verb. KinematicsError names the row."""
-        Y = np.array(Y, dtype=float, ndmin=2)
-        if Y.ndim != 2 or Y.shape[1] != 2 * self.n_tubes:
-            raise KinematicsError(f"Y must have 2N = {2 * self.n_tubes} columns, got shape {Y.shape}")
-        zero, solutions = np.zeros(self.n_tubes - 1), []
-        for i, y in enumerate(self._check_values(Y)):
-            try:
-                solutions.append(self._stable_solution(y, zero))
-            except KinematicsError as exc:
-                raise KinematicsError(f"configuration {i}: {exc}") from exc
+        checked at once (:meth:`solve_each`): workspace sampling, the ``fk`` verb.
+        KinematicsError names the row."""
+        Y = self.checked_controls(Y)
+        solutions = []
+        try:
+            for backbone in self.solve_each(Y):
+                solutions.append(backbone)
+        except KinematicsError as exc:
+            raise KinematicsError(f"configuration {len(solutions)}: {exc}") from exc
         return solutions
+
+    def solve_each(self, Y, X0s=None) -> Iterator[Backbone]:
+        """:meth:`solve` of every row of Y (m x 2N controls) warm-started from the matching X0 of
+        ``X0s`` (m arrays nx x n_nodes, e.g. a plan's node states; None: from beta(0) = 0), as an
+        iterator over the rows. The first Newton of every row runs at once, in one call of the
+        forward-kinematics Function mapped over the rows; solve's search for a stable
+        equilibrium runs only for a row whose Newton failed or is unstable, when that row is
+        reached, so each row gives solve's Backbone or raises its KinematicsError there (the rows
+        before it were given). Bad input (controls, X0s) raises at once."""
+        Y = self.checked_controls(Y, numbered=False)
+        X0s = [None] * len(Y) if X0s is None else list(X0s)
+        if len(X0s) != len(Y):
+            raise KinematicsError(f"{len(X0s)} warm starts X0s for {len(Y)} rows of Y")
+        guesses = np.array([self._beta0_guess(X0, None) for X0 in X0s],
+                           dtype=float).reshape(len(Y), self.n_tubes - 1)
+        firsts = self._newton_rows(Y, guesses) if len(Y) else []
+        return (self._stable_from(y, guess, first) for y, guess, first in zip(Y, guesses, firsts))
 
     def _stable_solution(self, y, guess) -> Backbone:
         """:meth:`solve` of checked controls y from the beta(0) ``guess``."""
-        first = self._solve_from(y, guess[:, None])[0]
+        return self._stable_from(y, guess, self._solve_from(y, guess[:, None])[0])
+
+    def _stable_from(self, y, guess, first: Backbone | None) -> Backbone:
+        """:meth:`solve` of checked controls y from the beta(0) ``guess``, where Newton from the
+        guess gave ``first`` (None: it did not converge)."""
         if first is not None and first.stable:
             return first
         found = self.equilibria(y)
@@ -254,11 +281,6 @@ class KinematicsModel:
         """Grid points per beta_i(0) of :meth:`equilibria` (odd: beta(0) = 0 is one of them)."""
         return {1: 1, 2: 33, 3: 11}.get(self.n_tubes, 5)
 
-    @functools.lru_cache(maxsize=4)
-    def _fk_map(self, m: int) -> ca.Function:
-        """``_fk`` evaluated for m starts in one call."""
-        return self._fk.map(m)
-
     def _beta0_guess(self, X0, beta0) -> np.ndarray:
         """beta(0) to start Newton from: ``beta0``, else that of X0, else 0 (checked)."""
         nb = self.n_tubes - 1
@@ -279,14 +301,38 @@ class KinematicsModel:
         check: it may be unstable or on another branch), or None (model/continuation.py)."""
         return self._solve_from(self._check_controls(y), self._beta0_guess(None, beta0)[:, None])[0]
 
+    def newton_many(self, Y, beta0s) -> list[Backbone | None]:
+        """:meth:`newton` at every row of Y (m x 2N controls) from the matching row of ``beta0s``
+        (m x (N-1)), in one call of the forward-kinematics Function mapped over the rows (each
+        row's result is :meth:`newton`'s, bit for bit): the continuation of many intervals at once
+        (``continuation.follow_many``). KinematicsError names a bad row."""
+        Y = self.checked_controls(Y)
+        B = self._rows(beta0s, self.n_tubes - 1, "beta0s")
+        if len(B) != len(Y) or not np.all(np.isfinite(B)):
+            raise KinematicsError(f"beta0s must be {len(Y)} rows of finite numbers, got {B.tolist()}")
+        return self._newton_rows(Y, B) if len(Y) else []
+
+    def _rows(self, A, columns: int, name: str) -> np.ndarray:
+        """A as a float array of rows with ``columns`` columns, else KinematicsError."""
+        A = np.array(A, dtype=float)
+        A = A.reshape(0, columns) if A.size == 0 and A.ndim < 2 else np.array(A, ndmin=2)
+        if A.ndim != 2 or A.shape[1] != columns:
+            raise KinematicsError(f"{name} must have {columns} columns, got shape {A.shape}")
+        return A
+
     def _solve_from(self, y, starts) -> list:
-        """Newton from each column of ``starts`` ((N-1) x m) in one call: the Backbone of each
-        start, or None where Newton did not converge. One start goes through the buffers."""
-        m = starts.shape[1]
-        if m == 1:
-            return [self._converged(self._fk_call(y, starts[:, 0]).copy(), y)]
-        out = np.array(self._fk_map(m)(y, starts, self.params)).T.copy()   # row i: start i
-        return [self._converged(o, y) for o in out]
+        """Newton at the controls y from each column of ``starts`` ((N-1) x m) in one call: the
+        Backbone of each start, or None where Newton did not converge."""
+        return self._newton_rows(np.tile(y, (starts.shape[1], 1)), starts.T)
+
+    def _newton_rows(self, Y, starts) -> list:
+        """Newton at each row of Y (m >= 1 rows of checked controls) from the matching row of
+        ``starts`` (m x (N-1)) in one call: the Backbone of each, or None where Newton did not
+        converge. One row goes through the buffers of the single call, more through the map."""
+        if len(Y) == 1:
+            return [self._converged(self._fk_call(Y[0], starts[0]).copy(), Y[0])]
+        out = self._fk_columns(len(Y), Y.ravel(), starts.ravel())   # row i: row i of Y
+        return [self._converged(row.copy(), y) for row, y in zip(out, Y)]
 
     def _converged(self, flat: np.ndarray, y) -> Backbone | None:
         """The Backbone of one output of the forward-kinematics Function (views of ``flat``), or

@@ -15,13 +15,20 @@ delta of the NLP (``TranscribedOcp(stability_rows=True)``, left out for robots t
   the FK would switch branches) must be >= delta / 2;
 * continuation check (:meth:`PlanVerifier.continuation_check`): the interpolated controls are
   followed with ``continuation_substeps`` warm-started forward-kinematics steps per interval,
-  halved where the branch is steep (``model.continuation.follow``); they must converge, stay on
+  halved where the branch is steep (``model.continuation.follow_many``: the same step of every
+  interval in one call, an interval that halves or snaps followed again alone, so the result
+  is ``follow``'s per interval); they must converge, stay on
   the stable branch (no snap, also where the next node's equilibrium is unique), keep margin >=
   delta / 2 and arrive at the next node's state (within ``continuation_tolerance``).
 
 Failing that, the result is UNSTABLE. Without the guard the check still runs with threshold 0 (a
 plan that leaves the stable branch is never SUCCEEDED). ``PlanResult.stability_margin`` is the
 minimum over the nodes and steps.
+
+Batched: the node margins and the NLP backbone positions are one mapped call each over the m + 1
+nodes, the forward kinematics at the nodes one mapped Newton call (``KinematicsModel.solve_each``;
+the search for a stable equilibrium only where it fails); each node's numbers are those of the
+per-node calls, bit for bit (bench/verification.py measures the difference in CPU).
 
 Obstacles (issue 21): a plan is checked against the whole scene at the nodes and between them
 (``collision.motion_clearance``, independent of the NLP's rows); a clearance below min(clearance,
@@ -36,7 +43,8 @@ import casadi as ca
 import numpy as np
 
 from ctcr_planner.model import KinematicsError, KinematicsModel, Robot
-from ctcr_planner.model.continuation import follow
+from ctcr_planner.model.compiled import MappedCall
+from ctcr_planner.model.continuation import follow_many
 from ctcr_planner.model.equations import directors
 
 from .collision import backbone_clearance, motion_clearance
@@ -49,7 +57,9 @@ from .solver import PlannerOptions
 class PlanVerifier:
     """Classifies a solved plan of one model (module docstring): ``classify(result, states,
     return_status, stop_status, problem, limit, iteration_limit) -> result`` with its status,
-    message, stability margin and verified backbones."""
+    message, stability margin and verified backbones. ``backbone_positions(X, y)``: the CasADi
+    Function of the backbone positions r (3 x n_samples) of one NLP node state;
+    :meth:`node_positions` and :meth:`node_margins` evaluate it, and the margin, at every node."""
 
     def __init__(self, model: KinematicsModel, options: PlannerOptions):
         self.model, self.options = model, options
@@ -58,6 +68,8 @@ class PlanVerifier:
             "backbone_positions", [Xs, ys], [model.backbone_expressions(Xs, ys)["r"]])
         self._jacobi_dets = ca.Function(
             "jacobi_dets", [Xs, ys], [model.jacobi_determinant_expressions(Xs, ys)])
+        self._node_positions = MappedCall(self.backbone_positions, {})
+        self._node_dets = MappedCall(self._jacobi_dets, {})
 
     def classify(self, result: PlanResult, states: list, return_status: str, stop_status,
                  problem: PlanProblem, limit: float, iteration_limit=None) -> PlanResult:
@@ -82,7 +94,7 @@ class PlanVerifier:
                 self._iterate_clearance(result, states, problem)
             return result
         threshold = problem.stability_margin / 2 if problem.stability_guard else 0.0
-        margins = [float(np.min(np.asarray(self._jacobi_dets(Xk, y)))) for y, Xk in zip(result.controls, states)]
+        margins = [float(v) for v in self.node_margins(result.controls, states)]
         result.stability_margin = min(margins)
         low = [k for k in range(1, len(margins)) if not margins[k] >= threshold]
         if low:
@@ -124,10 +136,11 @@ class PlanVerifier:
         kinematics, ``continuation_substeps`` steps per interval (module docstring).
         Returns (why it fails or '', the minimum margin of the steps)."""
         lowest, Y, backbones, t = np.inf, result.controls, result.backbones, result.times
+        intervals = follow_many(self.model, backbones[:-1], Y[1:],
+                                steps=self.options.continuation_substeps)
         for k in range(len(Y) - 1):
             try:
-                followed = follow(self.model, backbones[k], Y[k + 1],
-                                  steps=self.options.continuation_substeps)
+                followed = next(intervals)
             except KinematicsError as exc:
                 return f"continuation from t_{k} did not converge ({exc})", lowest
             lowest = min(lowest, followed.lowest_margin)
@@ -186,17 +199,31 @@ class PlanVerifier:
 
     def verified_backbones(self, result: PlanResult, states: list) -> list:
         """Forward kinematics at every node from the NLP state; raises KinematicsError on mismatch."""
-        backbones = []
-        for k, (y, Xk) in enumerate(zip(result.controls, states)):
-            backbone = self.model.solve(y, X0=Xk)
-            nlp_positions = np.asarray(self.backbone_positions(Xk, y)).T
-            mismatch = float(np.abs(backbone.r - nlp_positions).max())
+        positions, backbones = self.node_positions(result.controls, states), []
+        for k, backbone in enumerate(self.model.solve_each(result.controls, states)):
+            mismatch = float(np.abs(backbone.r - positions[k]).max())
             if not mismatch <= self.options.verification_tolerance:
                 raise KinematicsError(
                     f"at t_{k} = {result.times[k]:.3f} the NLP backbone is {mismatch:.3g} m from the "
                     f"forward-kinematics equilibrium (tolerance {self.options.verification_tolerance:g} m)")
             backbones.append(backbone)
         return backbones
+
+    def node_margins(self, controls, states) -> np.ndarray:
+        """The stability margin min_s det G(s) of every node's NLP state (m+1): ``controls``
+        (m+1 x 2N) and ``states`` (m+1 arrays nx x n_nodes), in one mapped call."""
+        return _at_nodes(self._node_dets, controls, states).min(axis=1)
+
+    def node_positions(self, controls, states) -> np.ndarray:
+        """:attr:`backbone_positions` of every node's NLP state (m+1 x n_samples x 3; [m]),
+        in one mapped call (arguments as :meth:`node_margins`)."""
+        return _at_nodes(self._node_positions, controls, states).reshape(len(states), -1, 3)
+
+
+def _at_nodes(call: MappedCall, controls, states) -> np.ndarray:
+    """A mapped (X, y) Function at every node in one call: row k its output at node k."""
+    X = np.concatenate([np.ravel(Xk, order="F") for Xk in states])
+    return call(len(states), X, np.ravel(controls))
 
 
 def can_snap(robot: Robot) -> bool:
