@@ -217,7 +217,7 @@ class PlanVerifier:
     def node_positions(self, controls, states) -> np.ndarray:
         """:attr:`backbone_positions` of every node's NLP state (m+1 x n_samples x 3; [m]),
         in one mapped call (arguments as :meth:`node_margins`)."""
-        return _at_nodes(self._node_positions, controls, states).reshape(len(states), -1, 3)
+        return _at_nodes(self._node_positions, controls, states).reshape(len(states), -1, 3).copy()
 
 
 def _at_nodes(call: MappedCall, controls, states) -> np.ndarray:
