@@ -95,7 +95,7 @@ def select(planner, problem, start_point) -> ObstacleRows:
     """Step 1 of the module docstring for a start point (a primal w or a SolverState)."""
     w = start_point.w if isinstance(start_point, SolverState) else start_point
     Y, _, X = planner.variables.unpack(w)
-    points = [np.asarray(planner.verifier.backbone_positions(Xk, y)).T for y, Xk in zip(Y.T, X)]
+    points = list(planner.verifier.node_positions(Y.T, X))
     points += [problem.target_position[None, :]]
     if problem.path_positions is not None:
         points.append(problem.path_positions)
@@ -156,8 +156,7 @@ def start_path(planner, built, problem, initial, y_end) -> np.ndarray:
         w = planner.interpolated_start(built, problem, initial, y_end, via)
         Y, _, X = planner.variables.unpack(w)
         lowest = np.inf
-        for y, Xk in zip(Y.T[1:], X[1:]):
-            points = np.asarray(planner.verifier.backbone_positions(Xk, y)).T
+        for points in planner.verifier.node_positions(Y.T[1:], X[1:]):
             if radii is None:
                 radii = np.full(len(points), float(planner.robot.outer_radii.max()))
             lowest = min(lowest, problem.obstacles.clearance(points, radii).value)
