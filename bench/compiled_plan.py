@@ -10,6 +10,9 @@ lambda2 = 100), compiled against interpreted: CPU of ``Planner.solve`` (verifica
 and of its NLP function evaluations (the rest is IPOPT, MUMPS and Python), the best of
 ``--rounds`` interleaved rounds, iterations and the J difference; then the cold plan for
 m = 5..80 and for N = 2..4 tubes (a reach-by-penalty request on each robot, m = 10).
+``--examples``: instead, every shipped example and paper-table variant (Tables 2 and 3, 6.2,
+6.3, high_curvature_turn, the obstacle scenes) planned compiled and in the VM: statuses,
+iterations, J difference.
 """
 
 import argparse
@@ -94,6 +97,31 @@ def one_off_build(label, robot, problem, intervals, other=None):
                 os.environ["CTCR_CACHE_DIR"] = previous
 
 
+def example_cases():
+    """(label, Example) of every shipped example and each of its paper-table variants."""
+    for path in sorted(EXAMPLES_DIR.glob("*.yaml")):
+        example = load_example(path)
+        variants = example.data.get("variants") or {}
+        if not variants:
+            yield path.stem, example
+        for key, values in variants.items():
+            for value in values:
+                yield f"{path.stem} {key}={value}", load_example(path, [f"{key}={value}"])
+
+
+def compare_examples():
+    """Each example planned compiled and in the VM (cold): statuses, iterations, J difference."""
+    worst = 0.0
+    for label, example in example_cases():
+        pair = planners(example.robot, example.intervals)
+        a, b = (pair[mode].solve(example.problem) for mode in (True, False))
+        difference = a.objective - b.objective
+        worst = max(worst, abs(difference))
+        print(f"  {label:32s} {a.status.name} / {b.status.name}, iterations {a.iterations} / "
+              f"{b.iterations}, J {a.objective:.9f}, difference {difference:+.1e}")
+    print(f"  largest |J difference| {worst:.1e}")
+
+
 def reach_problem(robot):
     """A penalty reach request: from mid lengths at theta = 0 to the tip of another configuration."""
     n = robot.n_tubes
@@ -109,8 +137,15 @@ def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--quick", action="store_true", help="m = 5..20 only")
+    parser.add_argument("--examples", action="store_true",
+                        help="only every shipped example (and paper-table variant) compiled "
+                             "against the VM: iterations and J")
     args = parser.parse_args()
     print(machine_line())
+    if args.examples:
+        print("the shipped examples, cold, compiled / interpreted:")
+        compare_examples()
+        return
     example = load_example(DEVIATION, ["lambda2=50"])
     neighbour = load_example(DEVIATION, ["lambda2=100"])
     print("one-off build of the compiled node blocks (4 libraries, stability rows):")
