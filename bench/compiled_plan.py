@@ -150,11 +150,10 @@ def main():
     neighbour = load_example(DEVIATION, ["lambda2=100"])
     print("one-off build of the compiled node blocks (4 libraries, stability rows):")
     one_off_build("6.1 plan (N = 3)", example.robot, example.problem, example.intervals)
+    other = {2: ("high_curvature", load_robot(ROOT / "config" / "robots" / "high_curvature.yaml"))}
     for n in (2, 4):
         robot = load_robot(ROOT / "config" / "robots" / f"{ROBOTS[n]}.yaml")
-        other = ("high_curvature", load_robot(ROOT / "config" / "robots" / "high_curvature.yaml"))
-        one_off_build(f"N = {n} ({ROBOTS[n]})", robot, reach_problem(robot), 10,
-                      other if n == 2 else None)
+        one_off_build(f"N = {n} ({ROBOTS[n]})", robot, reach_problem(robot), 10, other.get(n))
     print("6.1 plan (lambda2 = 50, m = 10), CPU per plan, best of interleaved rounds:")
     pair = planners(example.robot, example.intervals)
     report("cold", compare(pair, example.problem, args.rounds))

@@ -33,9 +33,10 @@ def assert_identical(batched, alone):
 
 
 @pytest.mark.parametrize("steps", [5, None])
-def test_follow_many_is_follow_of_every_interval_of_random_table1_motions(steps):
+def test_follow_many_is_follow_of_every_interval_of_random_table1_motions(steps, monkeypatch):
     """Seeded random starts over the joint space, each moved by up to 8 mm and 0.15 rad: as many
-    regular steps per interval (5, or regular_steps: 1-8 different ones), all on the branch."""
+    regular steps per interval (5, or regular_steps: 1-8 different ones), all on the branch, so
+    all on the batched path (no single Newton solve: no interval followed again alone)."""
     table1 = model_of("table1")
     rng = np.random.default_rng(17)
     Y = sample_configurations(table1.robot, 8, rng)
@@ -43,8 +44,11 @@ def test_follow_many_is_follow_of_every_interval_of_random_table1_motions(steps)
     ends = Y + np.hstack([rng.uniform(-8e-3, 8e-3, (8, n)), rng.uniform(-0.15, 0.15, (8, n))])
     ends[:, :n] = np.maximum(ends[:, :n], 0.0)
     starts = table1.solve_many(Y)
-    batched = list(follow_many(table1, starts, ends, steps))
-    assert len(batched) == len(starts)
+    single = []
+    with monkeypatch.context() as patch:
+        patch.setattr(table1, "newton", lambda *args: single.append(args))
+        batched = list(follow_many(table1, starts, ends, steps))
+    assert single == [] and len(batched) == len(starts)
     for start, end, followed in zip(starts, ends, batched):
         assert_identical(followed, follow(table1, start, end, steps))
 

@@ -13,6 +13,7 @@ from ctcr_planner.model import KinematicsModel, load_robot
 from ctcr_planner.model.compiled import CompilationError, generated_c
 from ctcr_planner.ocp import Planner, PlannerOptions, PlanProblem, Weights
 from ctcr_planner.ocp.examples import EXAMPLES_DIR, load_example
+from ctcr_planner.ocp.clearance import ClearanceSpec
 from ctcr_planner.ocp.nlp import TranscribedOcp
 from ctcr_planner.ocp.node_blocks import bound, chain_blocks, sx_blocks
 from ctcr_planner.ocp.problem import VolumeMeasure
@@ -26,8 +27,8 @@ def node_point(ocp, rng):
     y = np.concatenate([np.full(n, 0.04), rng.uniform(-1, 1, n)])
     z = np.concatenate([y, np.ravel(model.solve(y).X, order="F")])
     z += 1e-3 * rng.standard_normal(z.size)
-    p_global = rng.standard_normal(ocp.parameters.n_global)
-    slices = ocp.parameters._slices(ocp.parameters.global_sizes)
+    p_global = rng.standard_normal(ocp.parameters.n_request)
+    slices = ocp.parameters._slices(ocp.parameters.request_sizes)
     p_global[slices["unit"]], p_global[slices["distance_smoothing"]] = 0.01, 0.01
     p_global[slices["reference_controls"]] = np.concatenate([np.full(n, 0.04), np.zeros(n)])
     return [z, rng.standard_normal(ocp.parameters.n_node), np.array([0.1, 1.0]), p_global]
@@ -45,7 +46,7 @@ def test_chain_blocks_are_the_derivatives_of_the_whole_node(measure, terminal, s
     mu = rng.standard_normal(node.size1_out(1))
     for ours, theirs in zip(chained.functions(), reference.functions()):
         extra = [0.7, mu] if ours.n_in() > 4 else []
-        for a, b in zip(ours.call([*args, *extra]), theirs.call([*args, *extra])):
+        for a, b in zip(ours.call([*args, *extra]), theirs.call([*args, *extra]), strict=True):
             a, b = np.array(ca.densify(a)), np.array(ca.densify(b))
             assert np.abs(a - b).max() <= 1e-12 * max(1.0, np.abs(b).max()), ours.name()
 
@@ -60,15 +61,18 @@ def other_two_tubes():
     return dataclasses.replace(base, tubes=tuple(tubes), name="other_two_tubes")
 
 
-def test_the_compiled_blocks_hold_no_robot():
+def test_the_compiled_blocks_hold_no_robot_and_no_scene():
     """The C of the chain blocks is the same for two robots with N tubes (their parameters are an
-    input), and bound to each robot they differ."""
+    input) and with the clearance rows of a scene (the obstacles are not their input), and bound
+    to each robot they differ."""
     robots = load_robot(ROBOTS / "two_tubes.yaml"), other_two_tubes()
     ocps = [TranscribedOcp(KinematicsModel(robot, 1, 4, compiled=False), 2,
                            VolumeMeasure.FTL_DEVIATION, False, True) for robot in robots]
-    blocks = [chain_blocks(ocp, "test_chain") for ocp in ocps]
-    for a, b in zip(blocks[0].functions(), blocks[1].functions()):
-        assert generated_c(a) == generated_c(b), a.name()
+    in_a_scene = TranscribedOcp(ocps[0].model, 2, VolumeMeasure.FTL_DEVIATION, False, True,
+                                ClearanceSpec(2))
+    blocks = [chain_blocks(ocp, "test_chain") for ocp in [*ocps, in_a_scene]]
+    for a, b, c in zip(*(block.functions() for block in blocks), strict=True):
+        assert generated_c(a) == generated_c(b) == generated_c(c), a.name()
     args = node_point(ocps[0], np.random.default_rng(4))
     values = [bound(block, ocp.model.params).values.call(args) for block, ocp in zip(blocks, ocps)]
     assert np.abs(np.array(values[0][1]) - np.array(values[1][1])).max() > 1e-3
@@ -117,8 +121,9 @@ def test_a_second_robot_with_as_many_tubes_reuses_the_libraries(two_plans):
 
 
 def test_an_iteration_evaluates_each_derivative_once():
-    """IPOPT's fixed variables y(t_0) without bound multipliers (solver.IPOPT_OPTIONS): with them,
-    an iteration of the 6.1 plan (m = 10) evaluates the gradient twice."""
+    """IPOPT's fixed variables (y(t_0), the guarded node-0 states) without bound multipliers
+    (solver.IPOPT_OPTIONS): with them, an iteration of the 6.1 plan (m = 10) evaluates the
+    gradient twice."""
     example = load_example(EXAMPLES_DIR / "6_1_ftl_deviation.yaml", ["lambda2=50"])
     planner = Planner(example.robot, example.intervals, PlannerOptions(compiled=False))
     result = planner.solve(example.problem)

@@ -60,7 +60,7 @@ PARAMETERS = (
     ParamSpec("compiled_nlp", False,
               "the NLP's node blocks compiled to C (PlannerOptions.compiled; falls back to CasADi's "
               "VM without a C compiler): faster solves, but the first start per tube count compiles "
-              "for 5-60 s (then cached on disk for every robot)"),
+              "for 8 s-2 min (then cached on disk for every robot)"),
     ParamSpec("streaming", False,
               "streaming replanning of target_pose (teleoperation, moving targets): a new target "
               "waits for the running solve instead of preempting it (the latest queued wins); "

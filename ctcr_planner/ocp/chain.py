@@ -64,7 +64,8 @@ def stage_derivatives(function: ca.Function, n_differentiable: int):
     outputs stacked), hessian (u.., c.., lambda..) -> d2 (sum_o lambda_o . output_o) / du2, vjp
     (u.., c.., lambda..) -> its gradient in u. Each CSE'd (``ca.cse``): 5-25 % fewer
     instructions (the tangent maps' 24 %), the compiled node Jacobian 1.4x and Hessian 1.1x
-    faster, and half the compile time (6.1 plan: 9 s against 17 s for the Hessian)."""
+    faster per node, and half the Hessian's compile time (6.1 plan: 9 s against 17 s), each
+    measured against the same code without CSE in the same minutes."""
     inputs = function.sx_in()
     u = ca.vertcat(*[ca.vec(a) for a in inputs[:n_differentiable]])
     outputs = [ca.vec(o) for o in function.call(inputs)]
@@ -135,8 +136,8 @@ class Chain:
     def hessian(self, seeds: list) -> ca.MX:
         """d2 L / dz2 (nz x nz) of L = sum lambda . q over ``seeds``, (Quantity, lambda) pairs of
         whole stage outputs: one sparse product S^T diag(H_F) S of the stages' stacked
-        sensitivities S = [du/dz] (a sum of per-stage products costs 1.4x the time compiled,
-        for the same multiplications, in CasADi's sparse loops and sparsity projections)."""
+        sensitivities S = [du/dz] (the same multiplications as a sum of per-stage products, in
+        fewer sparse loops and sparsity projections)."""
         adjoints = {q.source: lam for q, lam in seeds}
         sensitivities, hessians = [], []
         for function, values, pieces, constants, S_u, J, derivatives, lambdas in self._reverse(adjoints):

@@ -11,7 +11,10 @@ import numpy as np
 class ParameterLayout:
     """Named slices of the NLP parameter vector p: global entries, then per-node path data.
 
-    ``GLOBAL`` lists the entries of fixed size; ``global_sizes`` adds y_FTL (2N) for N tubes.
+    ``GLOBAL`` lists the entries of fixed size; ``request_sizes`` adds y_FTL (2N) for N tubes:
+    the entries the node and interval Functions read (the first ``n_request`` of the global
+    ones); ``global_sizes`` adds the obstacles of the clearance rows last, so that the node
+    Functions, compiled, do not depend on the scene (``node_blocks.py``).
     """
 
     GLOBAL = {
@@ -30,9 +33,11 @@ class ParameterLayout:
 
     def __init__(self, intervals: int, n_tubes: int, n_obstacle_parameters: int = 0):
         self.nodes = intervals + 1
-        self.global_sizes = {**self.GLOBAL, "reference_controls": 2 * n_tubes}   # y_FTL of (13)
+        self.request_sizes = {**self.GLOBAL, "reference_controls": 2 * n_tubes}   # y_FTL of (13)
+        self.global_sizes = dict(self.request_sizes)
         if n_obstacle_parameters:   # the obstacles of the clearance rows (clearance.py)
             self.global_sizes["obstacles"] = n_obstacle_parameters
+        self.n_request = sum(self.request_sizes.values())
         self.n_global = sum(self.global_sizes.values())
         self.n_node = sum(self.NODE.values())
         self.size = self.n_global + self.n_node * self.nodes
@@ -47,7 +52,9 @@ class ParameterLayout:
         return p[:self.n_global], ca.reshape(p[self.n_global:], self.n_node, self.nodes)
 
     def split_global(self, p_global) -> dict:
-        return {name: p_global[s] for name, s in self._slices(self.global_sizes).items()}
+        """The request entries (``request_sizes``) of the global parameters, or of their first
+        ``n_request``."""
+        return {name: p_global[s] for name, s in self._slices(self.request_sizes).items()}
 
     def split_node(self, p_node) -> dict:
         return {name: p_node[s] for name, s in self._slices(self.NODE).items()}

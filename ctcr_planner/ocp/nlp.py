@@ -116,12 +116,14 @@ class TranscribedOcp:
         Z, V = V_.split(w)
         p_global, p_nodes = self.parameters.split(p)
         node_weights = ca.DM(np.vstack([trapezoid_weights(m), np.eye(1, m + 1, m)]))  # w_k, [k = m]
-        node_args = [Z, p_nodes, node_weights, p_global]
-        interval_args = [Z[:, :-1], Z[:, 1:], V, p_global]
+        p_request = p_global[:self.parameters.n_request]   # all but the obstacles
+        node_args = [Z, p_nodes, node_weights, p_request]
+        interval_args = [Z[:, :-1], Z[:, 1:], V, p_request]
+        self._clearance_args = [Z, p_global]
 
         f_nodes, g_nodes = self.blocks.values.map(m + 1)(*node_args)
-        report = node.map(m + 1)(*node_args)[2:]
-        g_nodes = self._with_clearance_rows(g_nodes, Z, p_global)
+        f_report, _, *report = node.map(m + 1)(*node_args)
+        g_nodes = self._with_clearance_rows(g_nodes)
         f_intervals, *interval_report = interval.map(m)(*interval_args)
         rate_jacobian = self._rate_jacobian()
         rates = ca.mtimes(rate_jacobian, w)
@@ -147,7 +149,9 @@ class TranscribedOcp:
         J2 = (ca.sum2(deviation) if self.volume_measure == VolumeMeasure.FTL_DEVIATION
               else ca.sum2(swept))
         self.report = ca.Function(
-            "ocp_report", [w, p], [f, M1[-1], ca.sum2(J1), J2, ca.sum2(J3), tip_r, tip_d3],
+            "ocp_report", [w, p],
+            [ca.sum2(f_report) + ca.sum2(f_intervals), M1[-1], ca.sum2(J1), J2, ca.sum2(J3), tip_r,
+             tip_d3],
             ["w", "p"], ["J", "M1", "J1", "J2", "J3", "r", "d3"])
 
     def node_row_sizes(self) -> list:
@@ -177,7 +181,7 @@ class TranscribedOcp:
     def node_symbols(self) -> list:
         """SX symbols of a node's inputs: z_k, node parameters, (w_k, [k = m]), global parameters."""
         return [ca.SX.sym("z", self.variables.nz), ca.SX.sym("p_node", self.parameters.n_node),
-                ca.SX.sym("node_weight", 2), ca.SX.sym("p_global", self.parameters.n_global)]
+                ca.SX.sym("node_weight", 2), ca.SX.sym("p_global", self.parameters.n_request)]
 
     def _node_function(self) -> ca.Function:
         """One time node t_k: (z_k, node parameters, (w_k, [k = m]), global parameters) ->
@@ -235,7 +239,7 @@ class TranscribedOcp:
         nz = self.variables.nz
         za, zb = ca.SX.sym("z_a", nz), ca.SX.sym("z_b", nz)
         v = ca.SX.sym("v", 2 * n)
-        p_global = ca.SX.sym("p_global", self.parameters.n_global)
+        p_global = ca.SX.sym("p_global", self.parameters.n_request)
         G = self.parameters.split_global(p_global)
         unit, lam = G["unit"], G["weights"]
         J3 = obj.rate_regularisation(v, n, m, unit)
@@ -278,21 +282,21 @@ class TranscribedOcp:
         G = G + ca.horzcat(Ga, zero) + ca.horzcat(zero, Gb)
         return ca.sum2(f_nodes) + ca.sum2(f_intervals), ca.vertcat(ca.vec(G), ca.vec(Gv))
 
-    def _with_clearance_rows(self, g_nodes, Z, p_global):
+    def _with_clearance_rows(self, g_nodes):
         """The node rows ``g_nodes`` ((rows of a node) x (m+1)) with the clearance rows below."""
         if self._clearance is None:
             return g_nodes
-        return ca.vertcat(g_nodes, self._clearance[0].map(self.intervals + 1)(Z, p_global))
+        return ca.vertcat(g_nodes, self._clearance[0].map(self.intervals + 1)(*self._clearance_args))
 
     def _jacobian(self, node_args, rate_jacobian, rates):
         """(g, Jacobian of g): block diagonal over the nodes, then the constant rate rows; g from
         the node Jacobian blocks (their values), the clearance rows and the ``rates`` rows."""
         m, L = self.intervals, self.variables
         g_nodes, J = self.blocks.jacobian.map(m + 1)(*node_args)
-        g_nodes = self._with_clearance_rows(g_nodes, node_args[0], node_args[3])
+        g_nodes = self._with_clearance_rows(g_nodes)
         blocks = ca.horzsplit(J, L.nz)
         if self._clearance is not None:
-            rows = ca.horzsplit(self._clearance[1].map(m + 1)(node_args[0], node_args[3]), L.nz)
+            rows = ca.horzsplit(self._clearance[1].map(m + 1)(*self._clearance_args), L.nz)
             blocks = [ca.vertcat(block, row) for block, row in zip(blocks, rows)]
         node_rows = ca.horzcat(ca.diagcat(*blocks), ca.MX(self.n_node_rows * (m + 1), L.size - L.n_z))
         return ca.vertcat(ca.vec(g_nodes), rates), ca.vertcat(node_rows, rate_jacobian)
@@ -312,7 +316,7 @@ class TranscribedOcp:
                              H_int[2 * nz:, 2 * nz:]])
         Hn = ca.horzsplit(self.blocks.hessian.map(m + 1)(*node_args, lam_f, mu_nodes[:own, :]), nz)
         if self._clearance is not None:
-            Hc = ca.horzsplit(self._clearance[2].map(m + 1)(node_args[0], node_args[3],
+            Hc = ca.horzsplit(self._clearance[2].map(m + 1)(*self._clearance_args,
                                                             mu_nodes[own:, :]), nz)
             Hn = [a + b for a, b in zip(Hn, Hc)]
         Haa, Hab, Hbb, Hvv = (ca.horzsplit(H, H.size1())

@@ -6,7 +6,7 @@ of sigma f_k + mu . g_k, in two forms with the same values (to rounding).
   of 226k instructions, 5.2 MB of C, 89 s of ``cc -O1``).
 * ``chain_blocks``: MX Functions that call one SX Function per RK4 step, Jacobi back step
   (stability rows) and the node's objective and rows, with exact derivatives by the chain rule
-  (``chain.py``): generated C holds each stage and its derivatives once (``compiled_blocks``).
+  (``chain.py``): generated C holds each stage and its derivatives once (``evaluated_blocks``).
 """
 
 from __future__ import annotations
@@ -29,8 +29,9 @@ class NodeBlocks:
     """Functions of one node (z_k, p_node, node_weight, p_global): ``values`` -> (f_k, g_k),
     ``gradient`` -> (f_k, grad f_k (nz)), ``jacobian`` -> (g_k, d g_k / dz_k), ``hessian``
     (.., sigma, mu) -> d2 (sigma f_k + mu . g_k) / dz_k2. The derivative blocks return their
-    values as well: IPOPT asks for (f, grad f) and (g, d g/dw) at once, and the values are a by-product
-    of the derivatives (one forward pass, not two)."""
+    values as well: nlpsol's grad_f and jac_g Functions return f and g beside the derivatives
+    (IPOPT takes its f and g from nlp_f and nlp_g), and CasADi's VM evaluates every output, so
+    taken from the derivative blocks they cost no extra pass of the values map per call."""
 
     values: ca.Function
     gradient: ca.Function
@@ -140,7 +141,8 @@ def chain_blocks(ocp, name: str) -> NodeBlocks:
     grid, nx = model.grid, model.nx
     z = ca.MX.sym("z", ocp.variables.nz)
     p_node = ca.MX.sym("p_node", ocp.parameters.n_node)
-    node_weight, p_global = ca.MX.sym("node_weight", 2), ca.MX.sym("p_global", ocp.parameters.n_global)
+    node_weight = ca.MX.sym("node_weight", 2)
+    p_global = ca.MX.sym("p_global", ocp.parameters.n_request)
     params = ca.MX.sym("p", eq.param_size(n))
     chain = Chain(z)
     y = chain.variable(slice(0, 2 * n))
@@ -152,22 +154,9 @@ def chain_blocks(ocp, name: str) -> NodeBlocks:
             x, = chain.call(step_stage(n, k, grid.steps_per_segment), [x, y[i]], [params])
             samples.append(x)
             steps.append((k, i))
-    dets = []
-    if ocp.stability_rows:
-        nb = n - 1
-        W = chain.constant(ca.vec(ca.vertcat(ca.DM.eye(nb), ca.DM.zeros(nb, nb))))
-        dets = [chain.constant(1.0)]
-        for j in range(len(steps) - 1, -1, -1):
-            k, i = steps[j]
-            if k == 1:   # tube 1 alone: M = I, W passes unchanged and det G = 1 (stability.py)
-                dets.append(chain.constant(1.0))
-                continue
-            M, = chain.call(tangent_stage(n, k, grid.steps_per_segment),
-                            [samples[j][7:], y[i]], [params])
-            W, det = chain.call(back_stage(n), [M, W], [], back_stage_derivatives(n))
-            dets.append(det)
-        dets = dets[::-1]
-    f, g = chain.call(leaf_stage(ocp), [y, X, samples, dets or [chain.constant(ca.DM(0, 1))]],
+    dets = (_jacobi_sweep(chain, model, y, samples, steps, params) if ocp.stability_rows
+            else [chain.constant(ca.DM(0, 1))])
+    f, g = chain.call(leaf_stage(ocp), [y, X, samples, dets],
                       [p_node, node_weight, p_global, params])
     inputs = [z, p_node, node_weight, p_global]
     sigma, mu = ca.MX.sym("sigma"), ca.MX.sym("mu", g.size)
@@ -179,12 +168,32 @@ def chain_blocks(ocp, name: str) -> NodeBlocks:
                     [chain.hessian([(f, sigma), (g, mu)])]))
 
 
+def _jacobi_sweep(chain: Chain, model, y, samples: list, steps: list, params) -> list:
+    """det G at every sample (Quantities, base first) by the Jacobi back steps of
+    ``stability.jacobi_determinants`` as chain stages, from W = [I; 0] at the tip: a tangent map
+    stage and a back step stage per RK4 step (k, i) of ``steps`` (segment, its length y[i])."""
+    n, substeps = model.n_tubes, model.grid.steps_per_segment
+    nb = n - 1
+    W = chain.constant(ca.vec(ca.vertcat(ca.DM.eye(nb), ca.DM.zeros(nb, nb))))
+    dets = [chain.constant(1.0)]
+    for j in range(len(steps) - 1, -1, -1):
+        k, i = steps[j]
+        if k == 1:   # tube 1 alone: M = I, W passes unchanged and det G = 1 (stability.py)
+            dets.append(chain.constant(1.0))
+            continue
+        M, = chain.call(tangent_stage(n, k, substeps), [samples[j][7:], y[i]], [params])
+        W, det = chain.call(back_stage(n), [M, W], [], back_stage_derivatives(n))
+        dets.append(det)
+    return dets[::-1]
+
+
 def bound(blocks: NodeBlocks, params) -> NodeBlocks:
     """The blocks of :func:`chain_blocks` (or their compiled form) for one robot: MX Functions
     with the NodeBlocks inputs that call them with its parameter vector ``params`` (a constant)."""
     def bind(function: ca.Function) -> ca.Function:
         inputs = function.mx_in()[:-1]
-        return ca.Function(function.name(), inputs, function.call([*inputs, ca.DM(params)]))
+        return ca.Function(f"{function.name()}_bound", inputs,
+                           function.call([*inputs, ca.DM(params)]))
     return NodeBlocks(*(bind(function) for function in blocks.functions()))
 
 

@@ -22,10 +22,12 @@ from .result import PlanStatus, SolveProgress
 # would leave the robot visibly off its equilibrium; 1e-10 gives node states that the stand-alone
 # forward kinematics reproduces to ~1e-10 m. mu_strategy adaptive: 12-15 iterations on 6.1 where
 # the monotone (Fiacco-McCormick) rule needs 16-18, and up to 256 for lambda2 = 200.
-# fixed_variable_treatment make_parameter_nodual: y(t_0), fixed by its bounds (8), is taken out of
-# the NLP as with IPOPT's default make_parameter, but without the bound multipliers of the fixed
-# variables, which cost one extra gradient evaluation per iteration (22 instead of 11 on the 6.1
-# plan); the iterates are the same to the last digit, and no caller uses those multipliers.
+# fixed_variable_treatment make_parameter_nodual: the fixed variables (y(t_0), fixed by its
+# bounds (8), and with the stability guard the node-0 states, Planner._bounds) are taken out of
+# the NLP as with IPOPT's default make_parameter, but without their bound multipliers, which cost
+# one extra gradient evaluation per iteration (22 instead of 11 on the 6.1 plan); the iterates are
+# the same to the last digit, and no caller uses those multipliers (a warm start reuses lam_x
+# only for the same NLP, where these variables are fixed again).
 IPOPT_OPTIONS = {
     "fixed_variable_treatment": "make_parameter_nodual",
     "tol": 1e-8,
@@ -63,7 +65,7 @@ class PlannerOptions:
     compiled to C (True; CompilationError if not possible), in CasADi's VM (False, the default),
     or None: compiled if a C compiler is there, unless ``CTCR_COMPILED=0`` (as the forward
     kinematics' option, model/compiled.py). Off by default because a library, per tube count and
-    NLP variant (any robot, any m), costs 5-60 s of compiler CPU on first use (then cached on
+    NLP variant (any robot, any m), costs 8 s-2 min of compiler CPU on first use (then cached on
     disk); both paths give the same iterates to rounding.
     """
 

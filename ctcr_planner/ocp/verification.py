@@ -136,8 +136,11 @@ class PlanVerifier:
         kinematics, ``continuation_substeps`` steps per interval (module docstring).
         Returns (why it fails or '', the minimum margin of the steps)."""
         lowest, Y, backbones, t = np.inf, result.controls, result.backbones, result.times
-        intervals = follow_many(self.model, backbones[:-1], Y[1:],
-                                steps=self.options.continuation_substeps)
+        try:   # follow_many runs the first-try steps of every interval at once
+            intervals = follow_many(self.model, backbones[:-1], Y[1:],
+                                    steps=self.options.continuation_substeps)
+        except KinematicsError as exc:
+            return f"continuation did not converge ({exc})", lowest
         for k in range(len(Y) - 1):
             try:
                 followed = next(intervals)
