@@ -194,7 +194,7 @@ class ClearanceSpec:
     def node_functions(self, model, nz: int, n_global: int, obstacles: slice):
         """Functions of one time node, z = [y; vec(X)] and the global parameters (whose slice
         ``obstacles`` holds this spec's): rows (z, p) -> the rows of the points (P), jacobian
-        (z, p) -> P x nz and hessian (z, p, mu) -> the Hessian of mu . rows (nz x nz), exact by
+        (z, p) -> (the rows, P x nz: IPOPT's Jacobian callback returns g as well) and hessian (z, p, mu) -> the Hessian of mu . rows (nz x nz), exact by
         the chain rule through the points p_j(z): sum_j mu_j (J_j' H_j J_j + sum_a g_ja
         d2p_ja/dz2), g_j and H_j the row's gradient and Hessian in p (3 x 3), so that the
         obstacles' distances (the mesh B-splines above all) are differentiated in 3 variables
@@ -218,7 +218,8 @@ class ClearanceSpec:
         hessian = (ca.mtimes([jacobian_points.T, local_hessians, jacobian_points])
                    + curvature(z, ca.vec(gradients * ca.repmat(mu.T, 3, 1))))
         return (ca.Function("clearance_rows", [z, p_global], [values.T]),
-                ca.Function("clearance_jac", [z, p_global], [ca.mtimes(selection, jacobian_points)]),
+                ca.Function("clearance_jac", [z, p_global],
+                            [values.T, ca.mtimes(selection, jacobian_points)]),
                 ca.Function("clearance_hess", [z, p_global, mu], [hessian]))
 
     def pack(self, primitives: list, meshes: list) -> np.ndarray:

@@ -123,7 +123,8 @@ class TranscribedOcp:
 
         f_nodes, g_nodes = self.blocks.values.map(m + 1)(*node_args)
         f_report, _, *report = node.map(m + 1)(*node_args)
-        g_nodes = self._with_clearance_rows(g_nodes)
+        if self._clearance is not None:
+            g_nodes = ca.vertcat(g_nodes, self._clearance[0].map(m + 1)(*self._clearance_args))
         f_intervals, *interval_report = interval.map(m)(*interval_args)
         rate_jacobian = self._rate_jacobian()
         rates = ca.mtimes(rate_jacobian, w)
@@ -282,22 +283,17 @@ class TranscribedOcp:
         G = G + ca.horzcat(Ga, zero) + ca.horzcat(zero, Gb)
         return ca.sum2(f_nodes) + ca.sum2(f_intervals), ca.vertcat(ca.vec(G), ca.vec(Gv))
 
-    def _with_clearance_rows(self, g_nodes):
-        """The node rows ``g_nodes`` ((rows of a node) x (m+1)) with the clearance rows below."""
-        if self._clearance is None:
-            return g_nodes
-        return ca.vertcat(g_nodes, self._clearance[0].map(self.intervals + 1)(*self._clearance_args))
-
     def _jacobian(self, node_args, rate_jacobian, rates):
         """(g, Jacobian of g): block diagonal over the nodes, then the constant rate rows; g from
-        the node Jacobian blocks (their values), the clearance rows and the ``rates`` rows."""
+        the node and clearance Jacobian Functions (their values) and the ``rates`` rows."""
         m, L = self.intervals, self.variables
         g_nodes, J = self.blocks.jacobian.map(m + 1)(*node_args)
-        g_nodes = self._with_clearance_rows(g_nodes)
         blocks = ca.horzsplit(J, L.nz)
         if self._clearance is not None:
-            rows = ca.horzsplit(self._clearance[1].map(m + 1)(*self._clearance_args), L.nz)
-            blocks = [ca.vertcat(block, row) for block, row in zip(blocks, rows)]
+            rows, clearance_jacobian = self._clearance[1].map(m + 1)(*self._clearance_args)
+            g_nodes = ca.vertcat(g_nodes, rows)
+            blocks = [ca.vertcat(block, row)
+                      for block, row in zip(blocks, ca.horzsplit(clearance_jacobian, L.nz))]
         node_rows = ca.horzcat(ca.diagcat(*blocks), ca.MX(self.n_node_rows * (m + 1), L.size - L.n_z))
         return ca.vertcat(ca.vec(g_nodes), rates), ca.vertcat(node_rows, rate_jacobian)
 
