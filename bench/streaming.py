@@ -3,6 +3,7 @@
 
     .venv/bin/python bench/streaming.py [--rate 20] [--seconds 10] [--radius 0.01] [--period 10]
                                         [--duration 0.5] [--intervals 2] [--lookahead 0.2]
+                                        [--compiled | --against-vm]
 
 The target (Table 1 robot) circles the tip of the sim's initial state (paper 6.1's y(0)) in the
 horizontal plane, ``--radius`` m, one turn per ``--period`` s, sent as target_pose at ``--rate``
@@ -12,7 +13,8 @@ statuses; the sim's tip tracking error (tip_pose against the target sent last be
 after the stop); and, read from joint_states with the bench's own zero-order hold of the received
 trajectories (each from its stamp), the largest deviation of the sim's joint velocity from the
 commanded one, the velocity jumps at replacements and within the plans, and the distance of each
-trajectory's first point from the sim's state when it took over.
+trajectory's first point from the sim's state when it took over. ``--against-vm``: the whole run
+with the NLP in CasADi's VM, then compiled (``compiled_nlp``), and the ratios of the two.
 """
 
 import argparse
@@ -137,6 +139,8 @@ def main():
     ap.add_argument("--lookahead", type=float, default=0.2, help="streaming_lookahead [s]")
     ap.add_argument("--time-limit", type=float, default=0.2, help="streaming_time_limit [s]")
     ap.add_argument("--compiled", action="store_true", help="compiled_nlp:=true")
+    ap.add_argument("--against-vm", action="store_true",
+                    help="run with compiled_nlp:=false first, then :=true, and print the ratios")
     args = ap.parse_args()
     print(machine_line())
     robot = load_robot(ROOT / "config" / "robots" / "table1.yaml")
@@ -144,24 +148,38 @@ def main():
     count = int(round(args.rate * args.seconds))
     angles = 2 * np.pi * np.arange(count) / (args.rate * args.period)
     targets = center + args.radius * np.stack([np.cos(angles) - 1, np.sin(angles), 0 * angles], 1)
+    modes = (False, True) if args.against_vm else (args.compiled,)
+    summaries = [streamed(args, targets, compiled) for compiled in modes]
+    if args.against_vm:
+        (vm, fast) = summaries
+        print(f"\ncompiled against the VM in this run: within 100 ms {100 * fast['within']:.1f} % "
+              f"against {100 * vm['within']:.1f} %; latency p50 {vm['p50'] / fast['p50']:.2f}x, "
+              f"IPOPT p50 {vm['ipopt'] / fast['ipopt']:.2f}x")
+
+
+def streamed(args, targets, compiled: bool) -> dict:
+    """One bench run: planner_node (compiled_nlp as given) and sim_node processes, the targets
+    streamed; prints the report and returns its summary (``run``)."""
     ros_args = ["-p", "streaming:=true", "-p", f"trajectory_duration:={args.duration}",
                 "-p", f"streaming_intervals:={args.intervals}",
                 "-p", f"streaming_lookahead:={args.lookahead}",
                 "-p", f"streaming_time_limit:={args.time_limit}",
-                "-p", f"compiled_nlp:={str(args.compiled).lower()}"]
-    print(f"circle of {1e3 * args.radius:g} mm, {args.period:g} s per turn, {count} targets at "
-          f"{args.rate:g} Hz; planner {' '.join(ros_args[1::2])}")
+                "-p", f"compiled_nlp:={str(compiled).lower()}"]
+    print(f"\ncircle of {1e3 * args.radius:g} mm, {args.period:g} s per turn, {len(targets)} "
+          f"targets at {args.rate:g} Hz; planner {' '.join(ros_args[1::2])}")
     with planner_on_private_domain(*ros_args) as (planner, context, log):
         sim = subprocess.Popen([str(ros2_run_executable(PACKAGE, "sim_node"))],
                                stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
                                start_new_session=True)
         try:
-            run(Recorder(context), targets, log, args.rate)
+            return run(Recorder(context), targets, log, args.rate)
         finally:
             _stop(sim)
 
 
-def run(bench: Recorder, targets, log, rate: float) -> None:
+def run(bench: Recorder, targets, log, rate: float) -> dict:
+    """Streams the targets, prints the report; returns {'within': share answered within 100 ms,
+    'p50': latency p50 [s], 'ipopt': IPOPT time p50 [s]}."""
     got = bench.got
     assert bench.spin_until(lambda: bench.target_pub.get_subscription_count() and got["joint_states"]
                             and "solver ready" in log.read_text(), 60), "planner or sim missing"
@@ -214,6 +232,7 @@ def run(bench: Recorder, targets, log, rate: float) -> None:
           f"{1e3 * max(errors):.2f}; 2 s after the last target {1e3 * final:.3f} mm")
     execution_report([m for _, m in got["planned_trajectory"][trajectories_before:]],
                      got["joint_states"])
+    return {"within": within, "p50": np.percentile(answered, 50), "ipopt": np.percentile(solve, 50)}
 
 
 if __name__ == "__main__":
