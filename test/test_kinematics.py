@@ -318,6 +318,25 @@ def test_ftl_curve_with_symbolic_reference_matches_solve(robot, model, y_ftl):
     assert np.abs(np.array(on_backbone(y_ftl)).T - b.r).max() < 5e-9   # RK4 error of solve
 
 
+def test_ftl_curve_of_symbolic_tube_parameters_is_each_robots_curve(robot, model):
+    """With the tubes' parameters symbolic (compiled NLP blocks shared by robots), the curve at a
+    robot's parameters is that robot's: Table 1 and a stiffer, more curved variant; a numeric
+    y_FTL with symbolic parameters is refused (it is checked against the robot's own)."""
+    y_sym, p_sym = ca.SX.sym("y_ftl", 6), ca.SX.sym("p", robot.params().size)
+    s = np.linspace(0.0, 0.25, 11)
+    curve = ca.Function("r", [y_sym, p_sym],
+                        [FollowTheLeaderCurve(robot, y_sym, params=p_sym).position(s)])
+    other = type(robot)(tubes=tuple(type(t)(2 * t.K11, t.K33, tuple(1.5 * c for c in t.precurvature),
+                                            t.max_length) for t in robot.tubes))
+    for each in (robot, other):
+        expected = FollowTheLeaderCurve(each, Y_FTL).position(s)
+        assert np.abs(np.array(curve(Y_FTL, each.params())).T - expected).max() < 1e-15
+    assert np.abs(FollowTheLeaderCurve(other, Y_FTL).position(s)
+                  - FollowTheLeaderCurve(robot, Y_FTL).position(s)).max() > 1e-3
+    with pytest.raises(ValueError, match="symbolic params need a symbolic y_ftl"):
+        FollowTheLeaderCurve(robot, Y_FTL, params=p_sym)
+
+
 def test_ftl_curve_derivative_in_the_reference_matches_finite_differences(robot):
     y_sym, s = ca.SX.sym("y_ftl", 6), np.array([0.02, 0.07, 0.13, 0.2])
     r = ca.vec(FollowTheLeaderCurve(robot, y_sym).position(s))
