@@ -106,9 +106,9 @@ def execution_report(trajectories, states) -> None:
               if stamp(m) >= first]
     deviation = max(np.abs(v - commanded_velocity(trajectories, s)).max() for s, _, v in states)
     replacement_jumps, starts = [], []
-    for t, after in zip(trajectories, trajectories[1:]):
+    for k, after in enumerate(trajectories[1:], start=1):
         switch = stamp(after)
-        old = commanded_velocity(trajectories[:trajectories.index(after)], switch)
+        old = commanded_velocity(trajectories[:k], switch)
         replacement_jumps.append(np.abs(np.array(after.points[0].velocities) - old).max())
     for t in trajectories:
         taking = [(s, p) for s, p, _ in states if s >= stamp(t)]

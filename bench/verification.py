@@ -11,7 +11,7 @@ each Function per node, ``model.solve`` per node and ``follow`` per interval. Bo
 same inputs (captured from one solve) and must give the same status, message, margin and
 backbones (checked first). Cases: the 6.1 plan (Table 1, lambda2 = 50, m = 10, compiled NLP as
 in bench/compiled_plan.py) cold and warm (from lambda2 = 100), and the guarded
-high_curvature_turn example (its continuation halves and is redone). CPU per call, the best of
+high_curvature_turn example (its continuation halves: that interval goes on alone). CPU per call, the best of
 ``--rounds`` interleaved rounds of ``--calls`` calls each.
 """
 

@@ -36,7 +36,7 @@ def assert_identical(batched, alone):
 def test_follow_many_is_follow_of_every_interval_of_random_table1_motions(steps, monkeypatch):
     """Seeded random starts over the joint space, each moved by up to 8 mm and 0.15 rad: as many
     regular steps per interval (5, or regular_steps: 1-8 different ones), all on the branch, so
-    all on the batched path (no single Newton solve: no interval followed again alone)."""
+    all on the batched path (no single Newton solve: no interval finished alone)."""
     table1 = model_of("table1")
     rng = np.random.default_rng(17)
     Y = sample_configurations(table1.robot, 8, rng)

@@ -243,11 +243,10 @@ def test_a_warm_start_from_another_start_is_moved_to_it():
     problem = validate_problem(PlanProblem(moved_start, circle_targets()[2], Weights(400, 0, 50, 5),
                                            **reach), robot, 2)
     built = planner.built_nlp(problem)
-    state = moved_warm_start(planner, built, problem, planner.model.solve(moved_start),
-                             first.solver_state, first)
+    state = moved_warm_start(planner, built, problem, planner.model.solve(moved_start), first)
     Y = built.ocp.variables.unpack(state.w)[0]
     expected = moved_start[:, None] + np.array([0.0, 0.5, 1.0]) * (first.controls[-1] - moved_start)[:, None]
     np.testing.assert_allclose(Y, expected, atol=1e-12)
     assert state.lam_g is first.solver_state.lam_g and state.key == first.solver_state.key
     same = validate_problem(dataclasses.replace(problem, initial_controls=first.controls[0]), robot, 2)
-    assert moved_warm_start(planner, built, same, None, first.solver_state, first) is first.solver_state
+    assert moved_warm_start(planner, built, same, None, first) is first.solver_state

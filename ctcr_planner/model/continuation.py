@@ -22,8 +22,8 @@ or jumps) is a :class:`Snap`: the robot lands on the stable equilibrium that
 :func:`follow_many` follows many segments (a plan's intervals) at once: step j of every segment in
 one mapped Newton call (``KinematicsModel.newton_many``; the j-th step of a segment does not depend
 on the others). A segment whose steps are all accepted on the first try is then exactly what
-:func:`follow` gives; one where a step is not (it would halve, or snap) is followed again by
-:func:`follow` from its start, so every result is :func:`follow`'s.
+:func:`follow` gives; one where a step is not (it would halve, or snap) goes on from that step, halved,
+one solve at a time as in :func:`follow`, so every result is :func:`follow`'s.
 """
 
 from __future__ import annotations
@@ -138,7 +138,11 @@ def follow(model: KinematicsModel, start: Backbone, y_end, steps: int | None = N
     """Follow the equilibrium ``start`` along the straight line of controls from ``start.y`` to
     ``y_end`` (module docstring) in ``steps`` regular steps (None: :func:`regular_steps`), halved
     where needed. Raises KinematicsError only if no equilibrium is found where the branch ends."""
-    walk = _Walk(model, start, y_end, steps)
+    return _finished(model, _Walk(model, start, y_end, steps))
+
+
+def _finished(model: KinematicsModel, walk: _Walk) -> Followed:
+    """``walk`` taken to its end one Newton solve at a time (:func:`follow`)."""
     while not walk.finished:
         fraction, y = walk.next_controls()
         current = walk.result.backbone
@@ -152,23 +156,21 @@ def follow_many(model: KinematicsModel, starts, ends, steps: int | None = None
     """:func:`follow` of each segment from ``starts[i]`` (a Backbone) to the controls ``ends[i]``
     (module docstring), as an iterator over the segments in order. The steps every segment
     accepts on the first try run at once, a step of all segments per mapped Newton call; a
-    segment where one is not is followed again by :func:`follow` when it is reached, so a
-    KinematicsError (no equilibrium where its branch ends) arises at that segment, after the
+    segment where one is not goes on from there (the step halved) one solve at a time when it is
+    reached, as :func:`follow` would, so a KinematicsError (no equilibrium where its branch ends) arises at that segment, after the
     segments before it. Ends that are not finite or have negative lengths raise at once
     (``KinematicsModel.checked_controls``: the message names the segment)."""
     starts, ends = list(starts), model.checked_controls(ends)
     walks = [_Walk(model, start, end, steps) for start, end in zip(starts, ends, strict=True)]
-    redo, active = set(), list(range(len(walks)))
+    alone, active = set(), list(range(len(walks)))
     while active:
         trials = [walks[i].next_controls() for i in active]
         candidates = model.newton_many([y for _, y in trials],
                                        [model.beta0(walks[i].result.backbone) for i in active])
         for i, (fraction, y), candidate in zip(active, trials, candidates):
-            walk = walks[i]
-            if stays_on_branch(model, walk.result.backbone, candidate):
-                walk.take(model, fraction, y, candidate, on_branch=True)
-            else:
-                redo.add(i)
-        active = [i for i in active if i not in redo and not walks[i].finished]
-    return (follow(model, start, end, steps) if i in redo else walks[i].result
-            for i, (start, end) in enumerate(zip(starts, ends)))
+            on_branch = stays_on_branch(model, walks[i].result.backbone, candidate)
+            walks[i].take(model, fraction, y, candidate, on_branch)   # off: the step halved
+            if not on_branch:
+                alone.add(i)
+        active = [i for i in active if i not in alone and not walks[i].finished]
+    return (_finished(model, walk) for walk in walks)

@@ -18,6 +18,8 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from trajectory_msgs.msg import JointTrajectory
 
+from .plan_messages import stamp_seconds
+
 NS = 1_000_000_000
 
 
@@ -101,8 +103,7 @@ def ns_stamp(t: int) -> Time:
 
 def trajectory_profile(msg: JointTrajectory) -> VelocityProfile:
     """The velocity profile of a JointTrajectory whose joints are in the joint convention's order."""
-    return VelocityProfile(np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec
-                                     for p in msg.points]),
+    return VelocityProfile(np.array([stamp_seconds(p.time_from_start) for p in msg.points]),
                            np.array([p.velocities for p in msg.points], float))
 
 
@@ -120,16 +121,22 @@ class CommandedMotion:
         self._entries.append((start, profile))
 
     def forget_before(self, t: int) -> None:
-        """Drop the trajectories replaced before ``t`` [ns] (no later time asked needs them)."""
-        while len(self._entries) > 1 and self._entries[1][0] <= t:
-            self._entries.pop(0)
+        """Drop the trajectories replaced before ``t`` [ns] (no later time asked needs them). The
+        list is rebound, never changed in place: :meth:`displacement` may be walking it in
+        another thread (planner_node's worker, while joint states arrive on the executor)."""
+        entries = self._entries
+        first = 0
+        while first + 1 < len(entries) and entries[first + 1][0] <= t:
+            first += 1
+        self._entries = entries[first:]
 
     def displacement(self, t0: int, t1: int, width: int) -> np.ndarray:
         """int_{t0}^{t1} of the commanded joint velocity (``width`` joints; t0 <= t1, ns)."""
         self.forget_before(t0)
+        entries = self._entries   # one list throughout, whatever another thread rebinds
         total = np.zeros(width)
-        ends = [start for start, _ in self._entries[1:]] + [math.inf]
-        for (start, profile), end in zip(self._entries, ends):
+        ends = [start for start, _ in entries[1:]] + [math.inf]
+        for (start, profile), end in zip(entries, ends):
             a, b = max(t0, start), min(t1, end)
             if b > a:
                 total += profile.displacement(min((a - start) / NS, profile.duration),

@@ -183,7 +183,8 @@ class SimNode(Node):
     def _begin(self, trajectory: Execution) -> None:
         """Execute ``trajectory`` from the state held (the one executing ends ABORTED, replaced);
         a start elsewhere is logged, a replacement's velocity jump reported."""
-        replaced, jump = self.execution, np.abs(trajectory.profile.velocity(0.0) - self.velocities)
+        velocities = trajectory.profile.velocity(0.0)
+        replaced, jump = self.execution, np.abs(velocities - self.velocities)
         message = "executing"
         if replaced is not None:
             summary = replaced.snap_summary
@@ -197,7 +198,7 @@ class SimNode(Node):
             self.get_logger().warning(
                 f"trajectory starts {start_error:.3g} away from the current joint state; "
                 "integrating its rates from the current state")
-        self.execution, self.velocities = trajectory, trajectory.profile.velocity(0.0)
+        self.execution, self.velocities = trajectory, velocities
         self.get_logger().info(f"{message}: {len(trajectory.profile.times)} points over "
                                f"{trajectory.profile.duration:.3g} s")
         self._publish_status(ExecutionStatus.STATE_EXECUTING, message, trajectory)

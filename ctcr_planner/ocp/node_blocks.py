@@ -172,7 +172,7 @@ def _jacobi_sweep(chain: Chain, model, y, samples: list, steps: list, params) ->
     """det G at every sample (Quantities, base first) by the Jacobi back steps of
     ``stability.jacobi_determinants`` as chain stages, from W = [I; 0] at the tip: a tangent map
     stage and a back step stage per RK4 step (k, i) of ``steps`` (segment, its length y[i])."""
-    n, substeps = model.n_tubes, model.grid.steps_per_segment
+    n, steps_per_segment = model.n_tubes, model.grid.steps_per_segment
     nb = n - 1
     W = chain.constant(ca.vec(ca.vertcat(ca.DM.eye(nb), ca.DM.zeros(nb, nb))))
     dets = [chain.constant(1.0)]
@@ -181,7 +181,7 @@ def _jacobi_sweep(chain: Chain, model, y, samples: list, steps: list, params) ->
         if k == 1:   # tube 1 alone: M = I, W passes unchanged and det G = 1 (stability.py)
             dets.append(chain.constant(1.0))
             continue
-        M, = chain.call(tangent_stage(n, k, substeps), [samples[j][7:], y[i]], [params])
+        M, = chain.call(tangent_stage(n, k, steps_per_segment), [samples[j][7:], y[i]], [params])
         W, det = chain.call(back_stage(n), [M, W], [], back_stage_derivatives(n))
         dets.append(det)
     return dets[::-1]

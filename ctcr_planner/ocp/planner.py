@@ -214,7 +214,7 @@ class Planner:
             raise InvalidProblem(f"warm_start: result of another NLP (m, J2 measure, terminal mode) = "
                                  f"{state.key}, "
                                  f"this request needs {built.key} (of this planner's robot)")
-        return moved_warm_start(self, built, problem, initial, state, warm_start)
+        return moved_warm_start(self, built, problem, initial, warm_start)
 
     def _arguments(self, built: BuiltNlp, problem: PlanProblem, obstacles=None) -> dict:
         """p and the bounds; ``obstacles`` (avoidance.ObstacleRows) for an NLP with clearance rows."""

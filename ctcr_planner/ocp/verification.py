@@ -16,7 +16,7 @@ delta of the NLP (``TranscribedOcp(stability_rows=True)``, left out for robots t
 * continuation check (:meth:`PlanVerifier.continuation_check`): the interpolated controls are
   followed with ``continuation_substeps`` warm-started forward-kinematics steps per interval,
   halved where the branch is steep (``model.continuation.follow_many``: the same step of every
-  interval in one call, an interval that halves or snaps followed again alone, so the result
+  interval in one call, an interval that halves or snaps finished alone, so the result
   is ``follow``'s per interval); they must converge, stay on
   the stable branch (no snap, also where the next node's equilibrium is unique), keep margin >=
   delta / 2 and arrive at the next node's state (within ``continuation_tolerance``).

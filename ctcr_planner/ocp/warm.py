@@ -23,10 +23,12 @@ from .result import PlanResult, SolverState
 from .solver import BuiltNlp
 
 
-def moved_warm_start(planner, built: BuiltNlp, problem, initial, state: SolverState,
+def moved_warm_start(planner, built: BuiltNlp, problem, initial,
                      previous: PlanResult) -> SolverState:
-    """``state`` (of ``previous``) unchanged if ``previous`` starts at the problem's y(0), else its
-    primal point replaced by the motion from y(0) to the end of ``previous`` (module docstring)."""
+    """The solver state of ``previous`` unchanged if ``previous`` starts at the problem's y(0),
+    else its primal point replaced by the motion from y(0) to the end of ``previous`` (module
+    docstring)."""
+    state = previous.solver_state
     if np.array_equal(previous.controls[0], problem.initial_controls):
         return state
     w = planner.interpolated_start(built, problem, initial, previous.controls[-1])
