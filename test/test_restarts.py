@@ -153,11 +153,13 @@ def test_a_restarted_sim_ignores_the_latched_plan_and_starts_from_its_initial_st
         ros_localhost.spin_for(STATE_MAX_AGE)   # the planner's state (the old sim's) is stale now
         nodes.start("sim_node", *SIM_ARGS)
         user.wait(lambda: user.joint_state_matches >= 2, "the user's match of the new sim")
+        # The new sim's first state, received before the new plan is requested (under load the
+        # first samples after a match can arrive late, after the new plan has started to move).
+        np.testing.assert_array_equal(positions(user.joint_state_after(restarted)), initial)
         _, new = user.plan("after-restart", TARGET_6_1)
         np.testing.assert_allclose(positions(new.points[0]), initial, atol=START_TOLERANCE, rtol=0)
         done = user.execution(new)
         assert done.state == ExecutionStatus.STATE_SUCCEEDED, (done.message, nodes.log_text())
-        np.testing.assert_array_equal(positions(user.joint_state_after(restarted)), initial)
 
     statuses = [s for s in user.statuses if stamp_ns(s.header.stamp) > restarted]
     stale = stamp_ns(latched.header.stamp)
