@@ -40,11 +40,13 @@ def test_chain_blocks_are_the_derivatives_of_the_whole_node(measure, terminal, s
     model = KinematicsModel(load_robot(ROBOTS / "table1.yaml"), 1, 4, compiled=False)
     ocp = TranscribedOcp(model, 2, measure, terminal, stability)
     node = ocp._node_function()
-    reference, chained = sx_blocks(node), bound(chain_blocks(ocp, "test_chain"), model.params)
+    reference = sx_blocks(node, ocp.node_rows().get("stability"))
+    chained = bound(chain_blocks(ocp, "test_chain"), model.params)
+    assert (chained.partial_hessian is None) == (reference.partial_hessian is None) == (not stability)
     rng = np.random.default_rng(3)
     args = node_point(ocp, rng)
     mu = rng.standard_normal(node.size1_out(1))
-    for ours, theirs in zip(chained.functions(), reference.functions()):
+    for ours, theirs in zip(chained.functions(), reference.functions(), strict=True):
         extra = [0.7, mu] if ours.n_in() > 4 else []
         for a, b in zip(ours.call([*args, *extra]), theirs.call([*args, *extra]), strict=True):
             a, b = np.array(ca.densify(a)), np.array(ca.densify(b))

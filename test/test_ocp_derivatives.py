@@ -8,7 +8,7 @@ from ctcr_planner.model import load_robot, shared_model
 from ctcr_planner.model.primitives import Box, Capsule
 from ctcr_planner.ocp import VolumeMeasure
 from ctcr_planner.ocp.clearance import ClearanceSpec
-from ctcr_planner.ocp.nlp import TranscribedOcp, shared_transcription
+from ctcr_planner.ocp.nlp import STABILITY_CURVATURE_FLOOR, TranscribedOcp, shared_transcription
 
 ROBOT = load_robot("config/robots/table1.yaml")
 MODEL = shared_model(ROBOT, intervals_per_segment=1, substeps=4)
@@ -116,3 +116,28 @@ def test_stability_rows_are_the_jacobi_determinants_and_have_derivatives():
         np.testing.assert_allclose(g[rows], dets[:8], atol=1e-12)
         assert np.all(dets[8:] == 1.0)   # beyond tube 2: det G = 1, no rows needed
         assert np.abs(np.asarray(J[rows, :].full())).max() > 1e-3
+
+
+def test_a_node_with_negligible_stability_multipliers_gets_the_hessian_without_their_curvature():
+    """The Hessian of the Lagrangian leaves out the stability rows' curvature at a node whose
+    stability multipliers are all at most STABILITY_CURVATURE_FLOOR (the Hessian of those
+    multipliers set to 0), and keeps it at a node with one above the floor, node by node."""
+    ocp = shared_transcription(MODEL, 2, VolumeMeasure.FTL_DEVIATION, False, True)
+    rng = np.random.default_rng(5)
+    w, p = random_point(ocp, rng)
+    lam_g = rng.standard_normal(ocp.n_g)
+    rows = [np.arange(ocp.n_g)[k * ocp.n_node_rows:][ocp.rows["stability"]]
+            for k in range(ocp.intervals + 1)]
+
+    def hessian(multipliers):
+        return np.asarray(ca.DM(ocp.derivatives["hess_lag"](w, p, 0.7, multipliers)))
+
+    for k, scale in ((0, 0.9), (2, 1.1)):   # node 0 below the floor, node 2 above; node 1 large
+        lam_g[rows[k]] = scale * STABILITY_CURVATURE_FLOOR * np.sign(rng.standard_normal(8))
+    zeroed = {k: lam_g.copy() for k in (0, 2)}
+    for k, multipliers in zeroed.items():
+        multipliers[rows[k]] = 0.0
+    H = hessian(lam_g)
+    tolerance = 1e-12 * np.abs(H).max()
+    assert np.abs(H - hessian(zeroed[0])).max() <= tolerance
+    assert np.abs(H - hessian(zeroed[2])).max() > 1e3 * tolerance

@@ -57,6 +57,22 @@ def _selection(rows: np.ndarray, size: int) -> ca.DM:
                          rows.size, size)
 
 
+def _curved_sensitivities(pieces: list, curved: np.ndarray) -> list:
+    """The sensitivities of the stacked stage inputs ``pieces`` at the rows ``curved`` (those of
+    the stage Hessian's structural nonzeros), piece by piece: an input the stage is linear in
+    (e.g. the leaf's det G, which only the stability rows take, as they are) needs no
+    sensitivity in the Hessian, so none is computed for it."""
+    sensitivities, offset = [], 0
+    for q in pieces:
+        local = curved[(curved >= offset) & (curved < offset + q.size)] - offset
+        if local.size == q.size:
+            sensitivities.append(q.sensitivity)
+        elif local.size:
+            sensitivities.append(q.sensitivity[[int(r) for r in local], :])
+        offset += q.size
+    return sensitivities
+
+
 @functools.lru_cache(maxsize=None)
 def stage_derivatives(function: ca.Function, n_differentiable: int):
     """(jacobian, hessian, vjp) of an SX stage Function whose first ``n_differentiable`` inputs u
@@ -142,18 +158,22 @@ class Chain:
         sensitivities, hessians = [], []
         for function, values, pieces, constants, S_u, J, derivatives, lambdas in self._reverse(adjoints):
             hessian = derivatives[1]
-            hessians.append(hessian.call([*values, *constants, *lambdas])[0])
-            sensitivities.append(S_u)
+            curved = np.unique(hessian.sparsity_out(0).row())
+            hessians.append(hessian.call([*values, *constants, *lambdas])[0][curved, curved])
+            sensitivities += _curved_sensitivities(pieces, curved)
             self._scatter(adjoints, pieces, ca.mtimes(J.T, ca.vertcat(*lambdas)))
         S = ca.vertcat(*sensitivities)
         return ca.mtimes([S.T, ca.diagcat(*hessians), S])
 
     def _reverse(self, adjoints: dict):
         """The stages last to first that reach a seeded output, each with the adjoints of its
-        outputs (``adjoints``, keyed by source, filled in by the caller as it goes)."""
+        outputs (``adjoints``, keyed by source, filled in by the caller as it goes). A stage whose
+        adjoints are all structural zeros (a seed's zero rows, e.g. the stability rows of a
+        partial Hessian) is skipped: it adds nothing."""
         for stage in range(len(self._stages) - 1, -1, -1):
             function = self._stages[stage][0]
-            if any((stage, o) in adjoints for o in range(function.n_out())):
+            if any(adjoints[(stage, o)].nnz() for o in range(function.n_out())
+                   if (stage, o) in adjoints):
                 lambdas = [adjoints.get((stage, o), ca.MX(function.numel_out(o), 1))
                            for o in range(function.n_out())]
                 yield (*self._stages[stage], lambdas)
@@ -164,10 +184,12 @@ class Chain:
         on_z, row = ca.MX(self.nz, 1), 0
         for q in pieces:
             part = lam_u[row:row + q.size]
-            if q.source is not None:
+            if q.source is not None and part.nnz():
                 function_out = self._stages[q.source[0]][0]
                 scatter = _selection(q.rows, function_out.numel_out(q.source[1])).T
-                adjoints[q.source] = adjoints.get(q.source, 0) + ca.mtimes(scatter, part)
+                contribution = ca.mtimes(scatter, part)
+                adjoints[q.source] = (adjoints[q.source] + contribution if q.source in adjoints
+                                      else contribution)
             elif q.from_z:
                 on_z += ca.mtimes(_selection(q.rows, self.nz).T, part)
             row += q.size

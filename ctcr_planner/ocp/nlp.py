@@ -59,6 +59,18 @@ from .problem import VolumeMeasure
 # vanishes at the base. The distance of (13) is smoothed by the request's ``distance_smoothing``
 # (an NLP parameter; PlanProblem's docstring says how it was chosen).
 AREA_SMOOTHING = 1e-6
+# The stability rows' curvature mu_j d2 det G_j / dz2 (third derivatives of the torsion RK4
+# steps, two thirds of a node's Hessian) is left out of the Hessian of the Lagrangian at a node
+# whose stability multipliers are all at most this small (TranscribedOcp._node_hessians). The
+# KKT conditions, hence the solution, do not depend on the Hessian; an inactive row's multiplier
+# goes to 0 with IPOPT's barrier parameter, so near the solution the Hessian is exact where it
+# matters and Newton's local convergence is kept; a binding stability row keeps its curvature.
+# Measured (issue 17 note) on 25 guard-binding high_curvature requests (deltas 0.01-0.4, turning
+# and seeded random ones): floors of 1e-4 and 1e-2 give the exact Hessian's statuses and J (to
+# 1e-9), iterations within a few, 1e-4 the closer; leaving the curvature out always makes 8 of
+# them UNSTABLE or end far off. The 6.1 plan: the same 9 iterations and J, CPU 45 against 52 ms
+# cold and 24 against 32 ms warm (compiled).
+STABILITY_CURVATURE_FLOOR = 1e-4
 
 
 class TranscribedOcp:
@@ -103,9 +115,7 @@ class TranscribedOcp:
             ParameterLayout._slices(self.parameters.global_sizes)["obstacles"])
             if clearance is not None else None)
         self.n_node_rows = sum(size for _, size in self.node_row_sizes())
-        offsets = np.cumsum([0] + [size for _, size in self.node_row_sizes()])
-        self.rows = {name: slice(int(a), int(b))
-                     for (name, _), a, b in zip(self.node_row_sizes(), offsets[:-1], offsets[1:])}
+        self.rows = self.node_rows()
         self.n_g = self.n_node_rows * (m + 1) + 2 * n * m
         self.rate_rows = slice(self.n_node_rows * (m + 1), self.n_g)
 
@@ -169,6 +179,12 @@ class TranscribedOcp:
         if self.clearance is not None:
             rows += [("clearance", point_count(model.n_samples))]
         return rows
+
+    def node_rows(self) -> dict:
+        """{name: slice} of :meth:`node_row_sizes` in one node's rows."""
+        offsets = np.cumsum([0] + [size for _, size in self.node_row_sizes()])
+        return {name: slice(int(a), int(b))
+                for (name, _), a, b in zip(self.node_row_sizes(), offsets[:-1], offsets[1:])}
 
     @property
     def n_stability_rows(self) -> int:
@@ -297,6 +313,20 @@ class TranscribedOcp:
         node_rows = ca.horzcat(ca.diagcat(*blocks), ca.MX(self.n_node_rows * (m + 1), L.size - L.n_z))
         return ca.vertcat(ca.vec(g_nodes), rates), ca.vertcat(node_rows, rate_jacobian)
 
+    def _node_hessians(self, node_args, lam_f, mu_nodes):
+        """The node Hessian blocks side by side; with stability rows, a node whose stability
+        multipliers are all at most STABILITY_CURVATURE_FLOOR in magnitude gets the partial
+        Hessian (``NodeBlocks.partial_hessian``, evaluated alone: a short-circuit switch)."""
+        blocks, m = self.blocks, self.intervals
+        if blocks.partial_hessian is None:
+            return blocks.hessian.map(m + 1)(*node_args, lam_f, mu_nodes)
+        switch = ca.Function.conditional("ocp_node_hess_switch", [blocks.partial_hessian],
+                                         blocks.hessian)
+        stability = mu_nodes[self.rows["stability"], :]
+        curved = ca.horzcat(*[ca.norm_inf(stability[:, k]) > STABILITY_CURVATURE_FLOOR
+                              for k in range(m + 1)])
+        return switch.map(m + 1)(curved, *node_args, lam_f, mu_nodes)
+
     def _hessian(self, interval, node_args, interval_args, lam_f, mu_nodes):
         """Hessian of the Lagrangian lam_f f + lam_g . g: block tridiagonal in the stages (the
         intervals couple z_k and z_{k+1}), block diagonal in v; the rate rows are linear."""
@@ -310,7 +340,7 @@ class TranscribedOcp:
         parts = ca.Function("ocp_interval_hess", interval.sx_in() + [sigma],
                             [H_int[:nz, :nz], H_int[:nz, nz:2 * nz], H_int[nz:2 * nz, nz:2 * nz],
                              H_int[2 * nz:, 2 * nz:]])
-        Hn = ca.horzsplit(self.blocks.hessian.map(m + 1)(*node_args, lam_f, mu_nodes[:own, :]), nz)
+        Hn = ca.horzsplit(self._node_hessians(node_args, lam_f, mu_nodes[:own, :]), nz)
         if self._clearance is not None:
             Hc = ca.horzsplit(self._clearance[2].map(m + 1)(*self._clearance_args,
                                                             mu_nodes[own:, :]), nz)

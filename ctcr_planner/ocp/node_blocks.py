@@ -28,7 +28,10 @@ from .chain import Chain, stage_derivatives
 class NodeBlocks:
     """Functions of one node (z_k, p_node, node_weight, p_global): ``values`` -> (f_k, g_k),
     ``gradient`` -> (f_k, grad f_k (nz)), ``jacobian`` -> (g_k, d g_k / dz_k), ``hessian``
-    (.., sigma, mu) -> d2 (sigma f_k + mu . g_k) / dz_k2. The derivative blocks return their
+    (.., sigma, mu) -> d2 (sigma f_k + mu . g_k) / dz_k2; with stability rows also
+    ``partial_hessian``, the same without the stability rows' curvature (their mu taken as 0: no
+    third derivatives of the torsion steps, a third of the cost; ``TranscribedOcp._hessian``
+    uses it where those multipliers are negligible). The derivative blocks return their
     values as well: nlpsol's grad_f and jac_g Functions return f and g beside the derivatives
     (IPOPT takes its f and g from nlp_f and nlp_g), and CasADi's VM evaluates every output, so
     taken from the derivative blocks they cost no extra pass of the values map per call."""
@@ -37,23 +40,38 @@ class NodeBlocks:
     gradient: ca.Function
     jacobian: ca.Function
     hessian: ca.Function
+    partial_hessian: ca.Function | None = None
 
     def functions(self) -> tuple:
-        return self.values, self.gradient, self.jacobian, self.hessian
+        return tuple(function for function in (self.values, self.gradient, self.jacobian,
+                                                self.hessian, self.partial_hessian)
+                     if function is not None)
 
 
-def sx_blocks(node: ca.Function) -> NodeBlocks:
-    """The blocks of the SX node Function ``TranscribedOcp._node_function``, by CasADi's AD."""
+def without_rows(mu, rows: slice | None):
+    """``mu`` (SX or MX) with structural zeros at ``rows`` (None: unchanged)."""
+    if rows is None:
+        return mu
+    return ca.vertcat(mu[:rows.start], type(mu)(rows.stop - rows.start, 1), mu[rows.stop:])
+
+
+def sx_blocks(node: ca.Function, stability: slice | None = None) -> NodeBlocks:
+    """The blocks of the SX node Function ``TranscribedOcp._node_function``, by CasADi's AD;
+    ``stability``: the node's stability rows (a partial Hessian without them) or None."""
     inputs = node.sx_in()
     z = inputs[0]
     f, g = node(*inputs)[:2]
     sigma, mu = ca.SX.sym("sigma"), ca.SX.sym("mu", g.numel())
+
+    def hessian(name, multipliers):
+        return ca.Function(name, inputs + [sigma, mu],
+                           [ca.hessian(sigma * f + ca.dot(multipliers, g), z)[0]])
     return NodeBlocks(
         ca.Function("ocp_node_values", inputs, [f, g]),
         ca.Function("ocp_node_grad", inputs, [f, ca.gradient(f, z)]),
         ca.Function("ocp_node_jac", inputs, [g, ca.jacobian(g, z)]),
-        ca.Function("ocp_node_hess", inputs + [sigma, mu],
-                    [ca.hessian(sigma * f + ca.dot(mu, g), z)[0]]))
+        hessian("ocp_node_hess", mu),
+        hessian("ocp_node_partial_hess", without_rows(mu, stability)) if stability else None)
 
 
 @functools.cache
@@ -160,12 +178,17 @@ def chain_blocks(ocp, name: str) -> NodeBlocks:
                       [p_node, node_weight, p_global, params])
     inputs = [z, p_node, node_weight, p_global]
     sigma, mu = ca.MX.sym("sigma"), ca.MX.sym("mu", g.size)
+    stability = ocp.node_rows().get("stability")
+
+    def hessian(name, multipliers):
+        return ca.Function(name, inputs + [sigma, mu, params],
+                           [chain.hessian([(f, sigma), (g, multipliers)])])
     return NodeBlocks(
         ca.Function(f"{name}_values", inputs + [params], [f.value, g.value]),
         ca.Function(f"{name}_grad", inputs + [params], [f.value, chain.gradient(f)]),
         ca.Function(f"{name}_jac", inputs + [params], [g.value, g.sensitivity]),
-        ca.Function(f"{name}_hess", inputs + [sigma, mu, params],
-                    [chain.hessian([(f, sigma), (g, mu)])]))
+        hessian(f"{name}_hess", mu),
+        hessian(f"{name}_partial_hess", without_rows(mu, stability)) if stability else None)
 
 
 def _jacobi_sweep(chain: Chain, model, y, samples: list, steps: list, params) -> list:
@@ -203,16 +226,18 @@ def evaluated_blocks(ocp, node: ca.Function, mode: str):
     parameters (:func:`bound`), else the SX blocks in CasADi's VM (built only then: their Hessian
     is most of an NLP build). The C holds no robot: the libraries of an N, discretisation and
     NLP variant serve every robot with N tubes (a second robot is a cache hit)."""
+    stability = ocp.node_rows().get("stability")
     if mode == "interpreted":
-        return sx_blocks(node), compiled.Evaluation(False, f"{compiled.SWITCH}=0 or compiled=False")
+        return (sx_blocks(node, stability),
+                compiled.Evaluation(False, f"{compiled.SWITCH}=0 or compiled=False"))
     chained = chain_blocks(ocp, f"ocp_node_N{ocp.model.n_tubes}")
     # The values with finite-difference derivatives *declared*: nlpsol builds (never calls) a
     # gradient of f and g for the multipliers of p, which a library without derivatives fails.
-    options = [{"enable_fd": True}, {}, {}, {}]
+    options = [{"enable_fd": True}] + [{}] * (len(chained.functions()) - 1)
     pairs = [compiled.evaluate(c, mode, options=o) for c, o in zip(chained.functions(), options)]
     evaluations = [evaluation for _, evaluation in pairs]
     if not all(evaluation.compiled for evaluation in evaluations):
-        return sx_blocks(node), next(e for e in evaluations if not e.compiled)
+        return sx_blocks(node, stability), next(e for e in evaluations if not e.compiled)
     evaluation = compiled.Evaluation(
         True, ", ".join(e.detail for e in evaluations),
         cache_hit=all(e.cache_hit for e in evaluations),
