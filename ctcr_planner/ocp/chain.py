@@ -75,10 +75,10 @@ def _curved_sensitivities(pieces: list, curved: np.ndarray) -> list:
 
 @functools.lru_cache(maxsize=None)
 def stage_derivatives(function: ca.Function, n_differentiable: int):
-    """(jacobian, hessian, vjp) of an SX stage Function whose first ``n_differentiable`` inputs u
+    """(jacobian, hessian) of an SX stage Function whose first ``n_differentiable`` inputs u
     are differentiated and the others c are constants: jacobian (u.., c..) -> d outputs / du (the
-    outputs stacked), hessian (u.., c.., lambda..) -> d2 (sum_o lambda_o . output_o) / du2, vjp
-    (u.., c.., lambda..) -> its gradient in u. Each CSE'd (``ca.cse``): 5-25 % fewer
+    outputs stacked), hessian (u.., c.., lambda..) -> d2 (sum_o lambda_o . output_o) / du2. Each
+    CSE'd (``ca.cse``; as :func:`seeded_vjp`): 5-25 % fewer
     instructions (the tangent maps' 24 %), the compiled node Jacobian 1.4x and Hessian 1.1x
     faster per node, and half the Hessian's compile time (6.1 plan: 9 s against 17 s), each
     measured against the same code without CSE in the same minutes."""
@@ -91,9 +91,24 @@ def stage_derivatives(function: ca.Function, n_differentiable: int):
     lagrangian = sum((ca.dot(lam, o) for lam, o in zip(lambdas, outputs)), ca.SX(0))
     hessian = ca.Function(f"{function.name()}_hess", inputs + lambdas,
                           ca.cse([ca.hessian(lagrangian, u)[0]]))
-    vjp = ca.Function(f"{function.name()}_vjp", inputs + lambdas,
-                      ca.cse([ca.gradient(lagrangian, u)]))
-    return jacobian, hessian, vjp
+    return jacobian, hessian
+
+
+@functools.lru_cache(maxsize=None)
+def seeded_vjp(function: ca.Function, n_differentiable: int, seeded: tuple) -> ca.Function:
+    """(u.., c.., lambda_o for o in ``seeded``) -> the gradient in u of sum_o lambda_o . output_o
+    over the ``seeded`` outputs of a stage Function (:func:`stage_derivatives`' u and c): the
+    structural zeros of the outputs left out stay zeros (the leaf's gradient of f has none in
+    det G, so a gradient of f sweeps no Jacobi stage)."""
+    inputs = function.sx_in()
+    u = ca.vertcat(*[ca.vec(a) for a in inputs[:n_differentiable]])
+    outputs = function.call(inputs)
+    lambdas = [ca.SX.sym(f"lambda{o}", outputs[o].numel()) for o in seeded]
+    lagrangian = sum((ca.dot(lam, ca.vec(outputs[o])) for lam, o in zip(lambdas, seeded)),
+                     ca.SX(0))
+    name = f"{function.name()}_vjp" + "".join(f"_{o}" for o in seeded)
+    # the transposed Jacobian rather than ca.gradient: the same reverse sweep, but sparse
+    return ca.Function(name, inputs + lambdas, ca.cse([ca.jacobian(lagrangian, u).T]))
 
 
 class Chain:
@@ -119,7 +134,7 @@ class Chain:
              derivatives: tuple | None = None) -> list:
         """The outputs (Quantities) of ``function(*inputs, *constants)``; each differentiable input
         is a Quantity or a list of them (concatenated). ``derivatives``: the stage's (jacobian,
-        hessian, vjp) if not :func:`stage_derivatives` (e.g. a Hessian in closed form)."""
+        hessian) if not :func:`stage_derivatives` (e.g. a Hessian in closed form)."""
         inputs = [piece if isinstance(piece, list) else [piece] for piece in inputs]
         derivatives = derivatives or stage_derivatives(function, len(inputs))
         jacobian = derivatives[0]
@@ -144,9 +159,11 @@ class Chain:
         Jacobian-vector products (no sensitivities needed)."""
         adjoints = {q.source: ca.MX(ca.DM.ones(1))}
         gradient = ca.MX(self.nz, 1)
-        for function, values, pieces, constants, _, _, derivatives, lambdas in self._reverse(adjoints):
-            vjp = derivatives[2]
-            gradient += self._scatter(adjoints, pieces, vjp.call([*values, *constants, *lambdas])[0])
+        for function, values, pieces, constants, _, _, _, lambdas in self._reverse(adjoints):
+            seeded = tuple(o for o, lam in enumerate(lambdas) if lam.nnz())
+            vjp = seeded_vjp(function, len(values), seeded)
+            lam_u = vjp.call([*values, *constants, *(lambdas[o] for o in seeded)])[0]
+            gradient += self._scatter(adjoints, pieces, lam_u)
         return gradient
 
     def hessian(self, seeds: list) -> ca.MX:

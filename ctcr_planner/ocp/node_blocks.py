@@ -106,12 +106,12 @@ def back_stage(n_tubes: int) -> ca.Function:
 
 @functools.cache
 def back_stage_derivatives(n_tubes: int) -> tuple:
-    """(jacobian, hessian, vjp) of :func:`back_stage` for ``Chain.call``: CasADi's AD but the
+    """(jacobian, hessian) of :func:`back_stage` for ``Chain.call``: CasADi's AD but the
     Hessian of l = lambda_W . V + lambda_d det V_top, V = M^-1 W, in closed form (4.7k instead of
     17.4k instructions for N = 3, 38k instead of 124k for N = 4): with dV = M^-1 (dW - dM V) and
     d2V = -2 M^-1 dM dV, d2l = G : d2V + lambda_d d2det(V_top)[dV_top, dV_top], G = dl/dV."""
     back = back_stage(n_tubes)
-    jacobian, _, vjp = stage_derivatives(back, 2)
+    jacobian, _ = stage_derivatives(back, 2)
     nz, nb = stability.torsion_size(n_tubes), n_tubes - 1
     M, W = back.sx_in()
     lambda_W, lambda_d = ca.SX.sym("lambda0", nz * nb), ca.SX.sym("lambda1")
@@ -131,7 +131,7 @@ def back_stage_derivatives(n_tubes: int) -> tuple:
     second = ca.dot(ca.vec(G), ca.vec(d2V)) + lambda_d * ca.mtimes([dV_top.T, det_hessian, dV_top])
     H = ca.hessian(second / 2, ca.vertcat(ca.vec(dM), ca.vec(dW)))[0]
     hessian = ca.Function(f"{back.name()}_hess", [*back.sx_in(), lambda_W, lambda_d], [H])
-    return jacobian, hessian, vjp
+    return jacobian, hessian
 
 
 def leaf_stage(ocp) -> ca.Function:
