@@ -148,7 +148,8 @@ def main():
         return
     example = load_example(DEVIATION, ["lambda2=50"])
     neighbour = load_example(DEVIATION, ["lambda2=100"])
-    print("one-off build of the compiled node blocks (4 libraries, stability rows):")
+    print("one-off build of the compiled node blocks (5 libraries with stability rows: values, "
+          "gradient, Jacobian, Hessian and the Hessian without the stability curvature):")
     one_off_build("6.1 plan (N = 3)", example.robot, example.problem, example.intervals)
     other = {2: ("high_curvature", load_robot(ROOT / "config" / "robots" / "high_curvature.yaml"))}
     for n in (2, 4):
