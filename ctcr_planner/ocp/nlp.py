@@ -65,11 +65,12 @@ AREA_SMOOTHING = 1e-6
 # KKT conditions, hence the solution, do not depend on the Hessian; an inactive row's multiplier
 # goes to 0 with IPOPT's barrier parameter, so near the solution the Hessian is exact where it
 # matters and Newton's local convergence is kept; a binding stability row keeps its curvature.
-# Measured (issue 17 note) on 25 guard-binding high_curvature requests (deltas 0.01-0.4, turning
-# and seeded random ones): floors of 1e-4 and 1e-2 give the exact Hessian's statuses and J (to
-# 1e-9), iterations within a few, 1e-4 the closer; leaving the curvature out always makes 8 of
-# them UNSTABLE or end far off. The 6.1 plan: the same 9 iterations and J, CPU 45 against 52 ms
-# cold and 24 against 32 ms warm (compiled).
+# Measured (bench/curvature_floor.py) on 17 guard-binding high_curvature requests (deltas
+# 0.01-0.4, turning and seeded random ones): floors of 1e-4 and 1e-2 give the exact Hessian's
+# statuses and J (to 1.4e-9), 524 and 541 iterations in all against 516, 1e-4 the closer; leaving
+# the curvature out always makes 8 of them UNSTABLE or end far off (797 iterations). The 6.1
+# plan: the same 9 iterations and J, CPU 45 against 52 ms cold and 24 against 32 ms warm
+# (compiled, one process).
 STABILITY_CURVATURE_FLOOR = 1e-4
 
 
