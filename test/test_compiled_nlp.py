@@ -34,10 +34,15 @@ def node_point(ocp, rng):
     return [z, rng.standard_normal(ocp.parameters.n_node), np.array([0.1, 1.0]), p_global]
 
 
-@pytest.mark.parametrize("measure, terminal, stability", [
-    (VolumeMeasure.FTL_DEVIATION, True, True), (VolumeMeasure.SWEPT_AREA, False, False)])
-def test_chain_blocks_are_the_derivatives_of_the_whole_node(measure, terminal, stability):
-    model = KinematicsModel(load_robot(ROBOTS / "table1.yaml"), 1, 4, compiled=False)
+@pytest.mark.parametrize("robot, measure, terminal, stability", [
+    ("table1", VolumeMeasure.FTL_DEVIATION, True, True),
+    ("table1", VolumeMeasure.SWEPT_AREA, False, False),
+    ("two_tubes", VolumeMeasure.FTL_DEVIATION, False, True)])
+def test_chain_blocks_are_the_derivatives_of_the_whole_node(robot, measure, terminal, stability):
+    """Each chain block is CasADi's AD of the whole node (SX), the partial Hessian included; and
+    the partial Hessian is the full one with the stability rows' multipliers set to 0 (the rows
+    located here from the row sizes, independently of ``node_rows``)."""
+    model = KinematicsModel(load_robot(ROBOTS / f"{robot}.yaml"), 1, 4, compiled=False)
     ocp = TranscribedOcp(model, 2, measure, terminal, stability)
     node = ocp._node_function()
     reference = sx_blocks(node, ocp.node_rows().get("stability"))
@@ -51,6 +56,14 @@ def test_chain_blocks_are_the_derivatives_of_the_whole_node(measure, terminal, s
         for a, b in zip(ours.call([*args, *extra]), theirs.call([*args, *extra]), strict=True):
             a, b = np.array(ca.densify(a)), np.array(ca.densify(b))
             assert np.abs(a - b).max() <= 1e-12 * max(1.0, np.abs(b).max()), ours.name()
+    if stability:
+        start = model.nx * model.n_nodes + model.n_tubes + 1 + (3 if terminal else 0)
+        zeroed = mu.copy()
+        zeroed[start:start + (model.n_tubes - 1) * 4] = 0.0   # 4 RK4 steps per segment S_k, k >= 2
+        partial = np.array(ca.densify(chained.partial_hessian(*args, 0.7, mu)))
+        full = np.array(ca.densify(chained.hessian(*args, 0.7, zeroed)))
+        assert np.abs(partial - full).max() <= 1e-12 * np.abs(full).max()
+        assert np.abs(partial - np.array(ca.densify(chained.hessian(*args, 0.7, mu)))).max() > 1e-6
 
 
 def other_two_tubes():

@@ -118,22 +118,30 @@ def test_stability_rows_are_the_jacobi_determinants_and_have_derivatives():
         assert np.abs(np.asarray(J[rows, :].full())).max() > 1e-3
 
 
-def test_a_node_with_negligible_stability_multipliers_gets_the_hessian_without_their_curvature():
-    """The Hessian of the Lagrangian leaves out the stability rows' curvature at a node whose
-    stability multipliers are all at most STABILITY_CURVATURE_FLOOR (the Hessian of those
-    multipliers set to 0), and keeps it at a node with one above the floor, node by node."""
-    ocp = shared_transcription(MODEL, 2, VolumeMeasure.FTL_DEVIATION, False, True)
+@pytest.mark.parametrize("terminal, clearance", [(False, None), (True, ClearanceSpec(2))],
+                         ids=["stability_rows", "reach-stability-clearance_rows"])
+def test_a_node_with_negligible_stability_multipliers_gets_the_hessian_without_their_curvature(
+        terminal, clearance):
+    """The Hessian of the Lagrangian lam_f f + lam_g . g leaves out the stability rows'
+    curvature at a node whose stability multipliers are all at most STABILITY_CURVATURE_FLOOR
+    |lam_f| (the Hessian of those multipliers set to 0), and keeps it at a node with one above,
+    node by node; with the reach and the clearance rows (before and after the stability rows)."""
+    ocp = shared_transcription(MODEL, 2, VolumeMeasure.FTL_DEVIATION, terminal, True, clearance)
     rng = np.random.default_rng(5)
     w, p = random_point(ocp, rng)
-    lam_g = rng.standard_normal(ocp.n_g)
-    rows = [np.arange(ocp.n_g)[k * ocp.n_node_rows:][ocp.rows["stability"]]
+    lam_f, lam_g = 0.7, rng.standard_normal(ocp.n_g)
+    # the stability rows of node k, counted independently of ocp.rows: after the BVP residual,
+    # the lengths, the cone row and the three reach rows (if any)
+    start = MODEL.nx * MODEL.n_nodes + ROBOT.n_tubes + 1 + (3 if terminal else 0)
+    rows = [k * ocp.n_node_rows + start + np.arange(ocp.n_stability_rows)
             for k in range(ocp.intervals + 1)]
 
     def hessian(multipliers):
-        return np.asarray(ca.DM(ocp.derivatives["hess_lag"](w, p, 0.7, multipliers)))
+        return np.asarray(ca.DM(ocp.derivatives["hess_lag"](w, p, lam_f, multipliers)))
 
-    for k, scale in ((0, 0.9), (2, 1.1)):   # node 0 below the floor, node 2 above; node 1 large
-        lam_g[rows[k]] = scale * STABILITY_CURVATURE_FLOOR * np.sign(rng.standard_normal(8))
+    floor = STABILITY_CURVATURE_FLOOR * lam_f
+    for k, scale in ((0, 1.0), (2, 1.1)):   # node 0 at the floor, node 2 above; node 1 large
+        lam_g[rows[k]] = scale * floor * np.sign(rng.standard_normal(rows[k].size))
     zeroed = {k: lam_g.copy() for k in (0, 2)}
     for k, multipliers in zeroed.items():
         multipliers[rows[k]] = 0.0

@@ -12,8 +12,9 @@ derivatives are exact, by the chain rule:
   the stage's own Hessian (SX) in its few inputs u.
 
 CasADi's AD thus only differentiates a stage in its own inputs (an RK4 step of three tubes: 12),
-and generated C holds each stage Function and its two derivative Functions once, whatever the
-number of stages (``ocp/node_blocks.py``).
+and generated C holds each stage Function and its derivative Functions (Jacobian, Hessian, the
+vector-Jacobian product of each set of seeded outputs) once, whatever the number of stages
+(``ocp/node_blocks.py``).
 """
 
 from __future__ import annotations
@@ -73,25 +74,38 @@ def _curved_sensitivities(pieces: list, curved: np.ndarray) -> list:
     return sensitivities
 
 
+def _differentiated(function: ca.Function, n_differentiable: int) -> tuple:
+    """(inputs, u, vectorised outputs) of an SX stage Function: u the first ``n_differentiable``
+    inputs stacked."""
+    inputs = function.sx_in()
+    u = ca.vertcat(*[ca.vec(a) for a in inputs[:n_differentiable]])
+    return inputs, u, [ca.vec(o) for o in function.call(inputs)]
+
+
+@functools.lru_cache(maxsize=None)
+def stage_jacobian(function: ca.Function, n_differentiable: int) -> ca.Function:
+    """(u.., c..) -> d outputs / du (the outputs stacked) of an SX stage Function whose first
+    ``n_differentiable`` inputs u are differentiated and the others c are constants; CSE'd."""
+    inputs, u, outputs = _differentiated(function, n_differentiable)
+    return ca.Function(f"{function.name()}_jac", inputs,
+                       ca.cse([ca.jacobian(ca.vertcat(*outputs), u)]))
+
+
 @functools.lru_cache(maxsize=None)
 def stage_derivatives(function: ca.Function, n_differentiable: int):
     """(jacobian, hessian) of an SX stage Function whose first ``n_differentiable`` inputs u
-    are differentiated and the others c are constants: jacobian (u.., c..) -> d outputs / du (the
-    outputs stacked), hessian (u.., c.., lambda..) -> d2 (sum_o lambda_o . output_o) / du2. Each
-    CSE'd (``ca.cse``; as :func:`seeded_vjp`): 5-25 % fewer
+    are differentiated and the others c are constants: jacobian :func:`stage_jacobian`, hessian
+    (u.., c.., lambda..) -> d2 (sum_o lambda_o . output_o) / du2. Each CSE'd (``ca.cse``; as
+    :func:`seeded_vjp`): 5-25 % fewer
     instructions (the tangent maps' 24 %), the compiled node Jacobian 1.4x and Hessian 1.1x
     faster per node, and half the Hessian's compile time (6.1 plan: 9 s against 17 s), each
     measured against the same code without CSE in the same minutes."""
-    inputs = function.sx_in()
-    u = ca.vertcat(*[ca.vec(a) for a in inputs[:n_differentiable]])
-    outputs = [ca.vec(o) for o in function.call(inputs)]
-    jacobian = ca.Function(f"{function.name()}_jac", inputs,
-                           ca.cse([ca.jacobian(ca.vertcat(*outputs), u)]))
+    inputs, u, outputs = _differentiated(function, n_differentiable)
     lambdas = [ca.SX.sym(f"lambda{i}", o.numel()) for i, o in enumerate(outputs)]
     lagrangian = sum((ca.dot(lam, o) for lam, o in zip(lambdas, outputs)), ca.SX(0))
     hessian = ca.Function(f"{function.name()}_hess", inputs + lambdas,
                           ca.cse([ca.hessian(lagrangian, u)[0]]))
-    return jacobian, hessian
+    return stage_jacobian(function, n_differentiable), hessian
 
 
 @functools.lru_cache(maxsize=None)
@@ -100,12 +114,9 @@ def seeded_vjp(function: ca.Function, n_differentiable: int, seeded: tuple) -> c
     over the ``seeded`` outputs of a stage Function (:func:`stage_derivatives`' u and c): the
     structural zeros of the outputs left out stay zeros (the leaf's gradient of f has none in
     det G, so a gradient of f sweeps no Jacobi stage)."""
-    inputs = function.sx_in()
-    u = ca.vertcat(*[ca.vec(a) for a in inputs[:n_differentiable]])
-    outputs = function.call(inputs)
+    inputs, u, outputs = _differentiated(function, n_differentiable)
     lambdas = [ca.SX.sym(f"lambda{o}", outputs[o].numel()) for o in seeded]
-    lagrangian = sum((ca.dot(lam, ca.vec(outputs[o])) for lam, o in zip(lambdas, seeded)),
-                     ca.SX(0))
+    lagrangian = sum((ca.dot(lam, outputs[o]) for lam, o in zip(lambdas, seeded)), ca.SX(0))
     name = f"{function.name()}_vjp" + "".join(f"_{o}" for o in seeded)
     # the transposed Jacobian rather than ca.gradient: the same reverse sweep, but sparse
     return ca.Function(name, inputs + lambdas, ca.cse([ca.jacobian(lagrangian, u).T]))
@@ -117,7 +128,8 @@ class Chain:
     def __init__(self, z: ca.MX):
         self.z = z
         self.nz = z.numel()
-        self._stages = []   # (function, input pieces, constants, du/dz, J_F)
+        # (function, input values, input pieces, constants, du/dz, J_F, derivatives)
+        self._stages = []
 
     def variable(self, index) -> Quantity:
         """The entries ``index`` (a slice or indices) of z."""
@@ -173,12 +185,15 @@ class Chain:
         fewer sparse loops and sparsity projections)."""
         adjoints = {q.source: lam for q, lam in seeds}
         sensitivities, hessians = [], []
-        for function, values, pieces, constants, S_u, J, derivatives, lambdas in self._reverse(adjoints):
+        for function, values, pieces, constants, _, J, derivatives, lambdas in self._reverse(adjoints):
             hessian = derivatives[1]
-            curved = np.unique(hessian.sparsity_out(0).row())
-            hessians.append(hessian.call([*values, *constants, *lambdas])[0][curved, curved])
-            sensitivities += _curved_sensitivities(pieces, curved)
+            curved = np.unique(np.asarray(hessian.sparsity_out(0).row(), dtype=int))
+            if curved.size:
+                hessians.append(hessian.call([*values, *constants, *lambdas])[0][curved, curved])
+                sensitivities += _curved_sensitivities(pieces, curved)
             self._scatter(adjoints, pieces, ca.mtimes(J.T, ca.vertcat(*lambdas)))
+        if not hessians:
+            return ca.MX(self.nz, self.nz)
         S = ca.vertcat(*sensitivities)
         return ca.mtimes([S.T, ca.diagcat(*hessians), S])
 

@@ -60,17 +60,20 @@ from .problem import VolumeMeasure
 # (an NLP parameter; PlanProblem's docstring says how it was chosen).
 AREA_SMOOTHING = 1e-6
 # The stability rows' curvature mu_j d2 det G_j / dz2 (third derivatives of the torsion RK4
-# steps, two thirds of a node's Hessian) is left out of the Hessian of the Lagrangian at a node
-# whose stability multipliers are all at most this small (TranscribedOcp._node_hessians). The
+# steps, two thirds of a node's Hessian) is left out of the Hessian of the Lagrangian
+# lam_f f + lam_g . g at a node whose stability multipliers are all at most this times |lam_f|
+# (TranscribedOcp._node_hessians): relative to the objective's factor, so that a scaling of the
+# objective (IPOPT's, the weights, the length unit), which scales the multipliers with it, does
+# not move the switch; lam_f = 0 (IPOPT's restoration phase) keeps the curvature. The
 # KKT conditions, hence the solution, do not depend on the Hessian; an inactive row's multiplier
 # goes to 0 with IPOPT's barrier parameter, so near the solution the Hessian is exact where it
 # matters and Newton's local convergence is kept; a binding stability row keeps its curvature.
 # Measured (bench/curvature_floor.py) on 17 guard-binding high_curvature requests (deltas
 # 0.01-0.4, turning and seeded random ones): floors of 1e-4 and 1e-2 give the exact Hessian's
-# statuses and J (to 1.4e-9), 524 and 541 iterations in all against 516, 1e-4 the closer; leaving
+# statuses and J (to 1.4e-14 and 3.5e-12), 516 and 517 iterations in all against 516; leaving
 # the curvature out always makes 8 of them UNSTABLE or end far off (797 iterations). The 6.1
-# plan: the same 9 iterations and J, CPU 45 against 52 ms cold and 24 against 32 ms warm
-# (compiled, one process).
+# plan: the same 9 and 4 iterations and J, CPU 40.7 against 45.7 ms cold and 20.7 against
+# 25.8 ms warm (compiled, one process; 1e-3 and 1e-2 the same within the noise).
 STABILITY_CURVATURE_FLOOR = 1e-4
 
 
@@ -316,16 +319,17 @@ class TranscribedOcp:
 
     def _node_hessians(self, node_args, lam_f, mu_nodes):
         """The node Hessian blocks side by side; with stability rows, a node whose stability
-        multipliers are all at most STABILITY_CURVATURE_FLOOR in magnitude gets the partial
-        Hessian (``NodeBlocks.partial_hessian``, evaluated alone: a short-circuit switch)."""
+        multipliers are all at most STABILITY_CURVATURE_FLOOR |lam_f| in magnitude gets the
+        partial Hessian (``NodeBlocks.partial_hessian``, evaluated alone: a short-circuit
+        switch)."""
         blocks, m = self.blocks, self.intervals
         if blocks.partial_hessian is None:
             return blocks.hessian.map(m + 1)(*node_args, lam_f, mu_nodes)
         switch = ca.Function.conditional("ocp_node_hess_switch", [blocks.partial_hessian],
                                          blocks.hessian)
         stability = mu_nodes[self.rows["stability"], :]
-        curved = ca.horzcat(*[ca.norm_inf(stability[:, k]) > STABILITY_CURVATURE_FLOOR
-                              for k in range(m + 1)])
+        floor = STABILITY_CURVATURE_FLOOR * ca.fabs(lam_f)
+        curved = ca.horzcat(*[ca.norm_inf(stability[:, k]) > floor for k in range(m + 1)])
         return switch.map(m + 1)(curved, *node_args, lam_f, mu_nodes)
 
     def _hessian(self, interval, node_args, interval_args, lam_f, mu_nodes):

@@ -11,6 +11,7 @@ of sigma f_k + mu . g_k, in two forms with the same values (to rounding).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 
@@ -21,7 +22,7 @@ from ctcr_planner.model import equations as eq
 from ctcr_planner.model import stability
 from ctcr_planner.model.shooting import ShootingGrid
 
-from .chain import Chain, stage_derivatives
+from .chain import Chain, stage_jacobian
 
 
 @dataclass(frozen=True)
@@ -30,8 +31,9 @@ class NodeBlocks:
     ``gradient`` -> (f_k, grad f_k (nz)), ``jacobian`` -> (g_k, d g_k / dz_k), ``hessian``
     (.., sigma, mu) -> d2 (sigma f_k + mu . g_k) / dz_k2; with stability rows also
     ``partial_hessian``, the same without the stability rows' curvature (their mu taken as 0: no
-    third derivatives of the torsion steps, a third of the cost; ``TranscribedOcp._hessian``
-    uses it where those multipliers are negligible). The derivative blocks return their
+    third derivatives of the torsion steps; about a third of the full Hessian's CPU per call for
+    the Table 1 robot; ``TranscribedOcp._node_hessians`` uses it where those multipliers are
+    negligible). The derivative blocks return their
     values as well: nlpsol's grad_f and jac_g Functions return f and g beside the derivatives
     (IPOPT takes its f and g from nlp_f and nlp_g), and CasADi's VM evaluates every output, so
     taken from the derivative blocks they cost no extra pass of the values map per call."""
@@ -43,9 +45,14 @@ class NodeBlocks:
     partial_hessian: ca.Function | None = None
 
     def functions(self) -> tuple:
-        return tuple(function for function in (self.values, self.gradient, self.jacobian,
-                                                self.hessian, self.partial_hessian)
-                     if function is not None)
+        return tuple(getattr(self, field.name) for field in dataclasses.fields(self)
+                     if getattr(self, field.name) is not None)
+
+    def replaced(self, function_of) -> "NodeBlocks":
+        """The blocks with each Function f replaced by ``function_of(f)`` (field by field)."""
+        return dataclasses.replace(self, **{
+            field.name: function_of(getattr(self, field.name)) for field in dataclasses.fields(self)
+            if getattr(self, field.name) is not None})
 
 
 def without_rows(mu, rows: slice | None):
@@ -111,7 +118,7 @@ def back_stage_derivatives(n_tubes: int) -> tuple:
     17.4k instructions for N = 3, 38k instead of 124k for N = 4): with dV = M^-1 (dW - dM V) and
     d2V = -2 M^-1 dM dV, d2l = G : d2V + lambda_d d2det(V_top)[dV_top, dV_top], G = dl/dV."""
     back = back_stage(n_tubes)
-    jacobian, _ = stage_derivatives(back, 2)
+    jacobian = stage_jacobian(back, 2)
     nz, nb = stability.torsion_size(n_tubes), n_tubes - 1
     M, W = back.sx_in()
     lambda_W, lambda_d = ca.SX.sym("lambda0", nz * nb), ca.SX.sym("lambda1")
@@ -217,7 +224,7 @@ def bound(blocks: NodeBlocks, params) -> NodeBlocks:
         inputs = function.mx_in()[:-1]
         return ca.Function(f"{function.name()}_bound", inputs,
                            function.call([*inputs, ca.DM(params)]))
-    return NodeBlocks(*(bind(function) for function in blocks.functions()))
+    return blocks.replaced(bind)
 
 
 def evaluated_blocks(ocp, node: ca.Function, mode: str):
@@ -233,13 +240,18 @@ def evaluated_blocks(ocp, node: ca.Function, mode: str):
     chained = chain_blocks(ocp, f"ocp_node_N{ocp.model.n_tubes}")
     # The values with finite-difference derivatives *declared*: nlpsol builds (never calls) a
     # gradient of f and g for the multipliers of p, which a library without derivatives fails.
-    options = [{"enable_fd": True}] + [{}] * (len(chained.functions()) - 1)
-    pairs = [compiled.evaluate(c, mode, options=o) for c, o in zip(chained.functions(), options)]
-    evaluations = [evaluation for _, evaluation in pairs]
+    evaluations = []
+
+    def evaluated(function):
+        options = {"enable_fd": True} if function is chained.values else {}
+        function, evaluation = compiled.evaluate(function, mode, options=options)
+        evaluations.append(evaluation)
+        return function
+    blocks = chained.replaced(evaluated)
     if not all(evaluation.compiled for evaluation in evaluations):
         return sx_blocks(node, stability), next(e for e in evaluations if not e.compiled)
     evaluation = compiled.Evaluation(
         True, ", ".join(e.detail for e in evaluations),
         cache_hit=all(e.cache_hit for e in evaluations),
         compile_seconds=sum(e.compile_seconds for e in evaluations))
-    return bound(NodeBlocks(*(function for function, _ in pairs)), ocp.model.params), evaluation
+    return bound(blocks, ocp.model.params), evaluation
