@@ -70,8 +70,8 @@ def sx_blocks(node: ca.Function, stability: slice | None = None) -> NodeBlocks:
     f, g = node(*inputs)[:2]
     sigma, mu = ca.SX.sym("sigma"), ca.SX.sym("mu", g.numel())
 
-    def hessian(name, multipliers):
-        return ca.Function(name, inputs + [sigma, mu],
+    def hessian(label, multipliers):
+        return ca.Function(label, inputs + [sigma, mu],
                            [ca.hessian(sigma * f + ca.dot(multipliers, g), z)[0]])
     return NodeBlocks(
         ca.Function("ocp_node_values", inputs, [f, g]),
@@ -187,8 +187,8 @@ def chain_blocks(ocp, name: str) -> NodeBlocks:
     sigma, mu = ca.MX.sym("sigma"), ca.MX.sym("mu", g.size)
     stability = ocp.node_rows().get("stability")
 
-    def hessian(name, multipliers):
-        return ca.Function(name, inputs + [sigma, mu, params],
+    def hessian(label, multipliers):
+        return ca.Function(label, inputs + [sigma, mu, params],
                            [chain.hessian([(f, sigma), (g, multipliers)])])
     return NodeBlocks(
         ca.Function(f"{name}_values", inputs + [params], [f.value, g.value]),
