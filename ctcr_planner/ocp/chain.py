@@ -20,6 +20,7 @@ vector-Jacobian product of each set of seeded outputs) once, whatever the number
 from __future__ import annotations
 
 import functools
+import hashlib
 from dataclasses import dataclass
 
 import casadi as ca
@@ -44,7 +45,9 @@ class Quantity:
         CasADi's sparse product a loop each)."""
         rows = np.atleast_1d(np.arange(self.value.numel())[index])
         picked = [int(r) for r in rows]
-        return Quantity(self.value[picked], self.sensitivity[picked, :], self.source,
+        sensitivity = (ca.MX(ca.evalf(self.sensitivity)[picked, :]) if self.sensitivity.is_constant()
+                       else self.sensitivity[picked, :])
+        return Quantity(self.value[picked], sensitivity, self.source,
                         self.rows[rows], self.from_z)
 
     @property
@@ -56,6 +59,62 @@ def _selection(rows: np.ndarray, size: int) -> ca.DM:
     """The 0/1 matrix picking ``rows`` out of a vector of ``size`` entries."""
     return ca.DM.triplet(list(range(rows.size)), [int(r) for r in rows], ca.DM.ones(rows.size),
                          rows.size, size)
+
+
+_STRUCTURAL = {}
+
+
+def structural_call(kind: str, build, arguments: list) -> list:
+    """``build(*symbols)`` (a list of SX) on the MX ``arguments`` as a call of an SX Function whose
+    inputs have the arguments' exact sparsities: generated C of straight-line multiply-adds over
+    the structural nonzeros (no sparse loops, no copies); one Function per ``kind`` and sparsity
+    tuple, so identical products share code. ``kind`` must determine ``build``. A constant
+    argument (a 0/1 selection of z, a zero) is folded into the Function (its products by 1 and 0
+    vanish)."""
+    constant = [a.is_constant() for a in arguments]
+    patterns = tuple(ca.evalf(a).serialize() if c else a.sparsity().serialize()
+                     for a, c in zip(arguments, constant))
+    key = (kind, patterns)
+    if key not in _STRUCTURAL:
+        digest = hashlib.sha1(repr(key).encode()).hexdigest()[:10]
+        symbols = [ca.SX.sym(f"a{i}", a.sparsity()) for i, a in enumerate(arguments)]
+        values = [ca.SX(ca.evalf(a)) if c else x for a, c, x in zip(arguments, constant, symbols)]
+        _STRUCTURAL[key] = ca.Function(
+            f"chain_{kind}_{digest}", [x for x, c in zip(symbols, constant) if not c],
+            ca.cse(build(*values)))
+    return _STRUCTURAL[key].call([a for a, c in zip(arguments, constant) if not c])
+
+
+def _forward_product(out_sizes: tuple):
+    """(J, S_1.., S_k) -> J [S_1; ..; S_k] split into the rows of the stage outputs."""
+    def build(J, *pieces):
+        S_out = ca.mtimes(J, ca.vertcat(*pieces))
+        rows = np.cumsum((0,) + out_sizes)
+        return [S_out[int(a):int(b), :] for a, b in zip(rows[:-1], rows[1:])]
+    return build
+
+
+def _reverse_product(piece_sizes: tuple):
+    """(J, lambda_1.., lambda_o) -> J^T [lambda_1; ..] split into the rows of the input pieces."""
+    def build(J, *lambdas):
+        lam_u = ca.mtimes(J.T, ca.vertcat(*lambdas))
+        rows = np.cumsum((0,) + piece_sizes)
+        return [lam_u[int(a):int(b)] for a, b in zip(rows[:-1], rows[1:])]
+    return build
+
+
+def _congruence(counts: tuple):
+    """(H_1, S_1 pieces.., H_2, ..) -> sum_i S_i^T H_i S_i (S_i its pieces stacked; ``counts`` the
+    number of pieces of each stage), only the upper triangle computed and mirrored."""
+    def build(*arguments):
+        total, at = 0, 0
+        for count in counts:
+            H, S = arguments[at], ca.vertcat(*arguments[at + 1:at + 1 + count])
+            total = total + ca.mtimes([S.T, H, S])
+            at += 1 + count
+        upper = ca.triu(total)
+        return [upper + ca.tril(upper.T, False)]
+    return build
 
 
 def _curved_sensitivities(pieces: list, curved: np.ndarray) -> list:
@@ -152,18 +211,18 @@ class Chain:
         jacobian = derivatives[0]
         values = [ca.vertcat(*[q.value for q in pieces]) for pieces in inputs]
         pieces = [q for group in inputs for q in group]
-        S_u = ca.vertcat(*[q.sensitivity for q in pieces])
+        S_u = [q.sensitivity for q in pieces]
         outputs = function.call([*values, *constants])
         J = jacobian.call([*values, *constants])[0]
-        S_out = ca.mtimes(J, S_u)
+        out_sizes = tuple(o.numel() for o in outputs)
+        S_out = structural_call(f"fwd{'_'.join(map(str, out_sizes))}", _forward_product(out_sizes),
+                                [J, *S_u])
         stage = len(self._stages)
         self._stages.append((function, values, pieces, constants, S_u, J, derivatives))
-        quantities, row = [], 0
+        quantities = []
         for o, value in enumerate(outputs):
             size = value.numel()
-            quantities.append(Quantity(ca.vec(value), S_out[row:row + size, :], (stage, o),
-                                       np.arange(size)))
-            row += size
+            quantities.append(Quantity(ca.vec(value), S_out[o], (stage, o), np.arange(size)))
         return quantities
 
     def gradient(self, q: Quantity) -> ca.MX:
