@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import os
 from dataclasses import dataclass
 
 import casadi as ca
@@ -117,18 +118,15 @@ def _congruence(counts: tuple):
     return build
 
 
-def _curved_sensitivities(pieces: list, curved: np.ndarray) -> list:
-    """The sensitivities of the stacked stage inputs ``pieces`` at the rows ``curved`` (those of
-    the stage Hessian's structural nonzeros), piece by piece: an input the stage is linear in
-    (e.g. the leaf's det G, which only the stability rows take, as they are) needs no
-    sensitivity in the Hessian, so none is computed for it."""
-    sensitivities, offset = [], 0
+def _curved_sensitivities(pieces: list, curvature: ca.Sparsity) -> list:
+    """The sensitivities of the stacked stage inputs ``pieces``, but a structural zero for a piece
+    outside the rows of the stage Hessian's nonzeros ``curvature``: an input the stage is linear
+    in (e.g. the leaf's det G, which only the stability rows take, as they are) needs no
+    sensitivity in the Hessian, so none is computed for it (nor the stages behind it)."""
+    curved, sensitivities, offset = set(curvature.row()), [], 0
     for q in pieces:
-        local = curved[(curved >= offset) & (curved < offset + q.size)] - offset
-        if local.size == q.size:
-            sensitivities.append(q.sensitivity)
-        elif local.size:
-            sensitivities.append(q.sensitivity[[int(r) for r in local], :])
+        touched = any(offset + r in curved for r in range(q.size))
+        sensitivities.append(q.sensitivity if touched else ca.MX(*q.sensitivity.shape))
         offset += q.size
     return sensitivities
 
@@ -234,7 +232,8 @@ class Chain:
             seeded = tuple(o for o, lam in enumerate(lambdas) if lam.nnz())
             vjp = seeded_vjp(function, len(values), seeded)
             lam_u = vjp.call([*values, *constants, *(lambdas[o] for o in seeded)])[0]
-            gradient += self._scatter(adjoints, pieces, lam_u)
+            offsets = list(np.cumsum([0] + [q.size for q in pieces]))
+            gradient += self._scatter(adjoints, pieces, ca.vertsplit(lam_u, offsets))
         return gradient
 
     def hessian(self, seeds: list) -> ca.MX:
@@ -243,18 +242,31 @@ class Chain:
         sensitivities S = [du/dz] (the same multiplications as a sum of per-stage products, in
         fewer sparse loops and sparsity projections)."""
         adjoints = {q.source: lam for q, lam in seeds}
-        sensitivities, hessians = [], []
+        terms, counts = [], []
         for function, values, pieces, constants, _, J, derivatives, lambdas in self._reverse(adjoints):
             hessian = derivatives[1]
-            curved = np.unique(np.asarray(hessian.sparsity_out(0).row(), dtype=int))
-            if curved.size:
-                hessians.append(hessian.call([*values, *constants, *lambdas])[0][curved, curved])
-                sensitivities += _curved_sensitivities(pieces, curved)
-            self._scatter(adjoints, pieces, ca.mtimes(J.T, ca.vertcat(*lambdas)))
-        if not hessians:
+            if hessian.nnz_out(0):
+                terms += [hessian.call([*values, *constants, *lambdas])[0],
+                          *_curved_sensitivities(pieces, hessian.sparsity_out(0))]
+                counts.append(len(pieces))
+            sizes = tuple(q.size for q in pieces)
+            self._scatter(adjoints, pieces, structural_call(
+                f"rev{'_'.join(map(str, sizes))}", _reverse_product(sizes), [J, *lambdas]))
+        if not counts:
             return ca.MX(self.nz, self.nz)
-        S = ca.vertcat(*sensitivities)
-        return ca.mtimes([S.T, ca.diagcat(*hessians), S])
+        if os.environ.get("SPIKE_MX_CONGRUENCE"):
+            sensitivities, hessians, at = [], [], 0
+            for count in counts:
+                H = terms[at]
+                curved = np.unique(np.asarray(H.sparsity().row(), dtype=int))
+                hessians.append(H[curved, curved])
+                S_u = ca.vertcat(*terms[at + 1:at + 1 + count])
+                sensitivities.append(S_u[[int(r) for r in curved], :])
+                at += 1 + count
+            S = ca.vertcat(*sensitivities)
+            return ca.mtimes([S.T, ca.diagcat(*hessians), S])
+        return structural_call(f"hess{'_'.join(map(str, counts))}", _congruence(tuple(counts)),
+                               terms)[0]
 
     def _reverse(self, adjoints: dict):
         """The stages last to first that reach a seeded output, each with the adjoints of its
@@ -269,12 +281,11 @@ class Chain:
                            for o in range(function.n_out())]
                 yield (*self._stages[stage], lambdas)
 
-    def _scatter(self, adjoints: dict, pieces: list, lam_u) -> ca.MX:
-        """Adds the adjoint lam_u of a stage's stacked inputs to their sources; returns the part
+    def _scatter(self, adjoints: dict, pieces: list, parts: list) -> ca.MX:
+        """Adds the adjoints ``parts`` of a stage's input pieces to their sources; returns the part
         that falls on z itself (nz)."""
-        on_z, row = ca.MX(self.nz, 1), 0
-        for q in pieces:
-            part = lam_u[row:row + q.size]
+        on_z = ca.MX(self.nz, 1)
+        for q, part in zip(pieces, parts):
             if q.source is not None and part.nnz():
                 function_out = self._stages[q.source[0]][0]
                 scatter = _selection(q.rows, function_out.numel_out(q.source[1])).T
@@ -283,5 +294,4 @@ class Chain:
                                       else contribution)
             elif q.from_z:
                 on_z += ca.mtimes(_selection(q.rows, self.nz).T, part)
-            row += q.size
         return on_z
