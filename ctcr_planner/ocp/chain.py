@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import os
 from dataclasses import dataclass
 
 import casadi as ca
@@ -104,29 +103,18 @@ def _reverse_product(piece_sizes: tuple):
     return build
 
 
-def _congruence(counts: tuple):
-    """(H_1, S_1 pieces.., H_2, ..) -> sum_i S_i^T H_i S_i (S_i its pieces stacked; ``counts`` the
-    number of pieces of each stage), only the upper triangle computed and mirrored."""
-    def build(*arguments):
-        total, at = 0, 0
-        for count in counts:
-            H, S = arguments[at], ca.vertcat(*arguments[at + 1:at + 1 + count])
-            total = total + ca.mtimes([S.T, H, S])
-            at += 1 + count
-        upper = ca.triu(total)
-        return [upper + ca.tril(upper.T, False)]
-    return build
-
-
-def _curved_sensitivities(pieces: list, curvature: ca.Sparsity) -> list:
-    """The sensitivities of the stacked stage inputs ``pieces``, but a structural zero for a piece
-    outside the rows of the stage Hessian's nonzeros ``curvature``: an input the stage is linear
-    in (e.g. the leaf's det G, which only the stability rows take, as they are) needs no
-    sensitivity in the Hessian, so none is computed for it (nor the stages behind it)."""
-    curved, sensitivities, offset = set(curvature.row()), [], 0
+def _curved_sensitivities(pieces: list, curved: np.ndarray) -> list:
+    """The sensitivities of the stacked stage inputs ``pieces`` at the rows ``curved`` (those of
+    the stage Hessian's structural nonzeros), piece by piece: an input the stage is linear in
+    (e.g. the leaf's det G, which only the stability rows take, as they are) needs no
+    sensitivity in the Hessian, so none is computed for it."""
+    sensitivities, offset = [], 0
     for q in pieces:
-        touched = any(offset + r in curved for r in range(q.size))
-        sensitivities.append(q.sensitivity if touched else ca.MX(*q.sensitivity.shape))
+        local = curved[(curved >= offset) & (curved < offset + q.size)] - offset
+        if local.size == q.size:
+            sensitivities.append(q.sensitivity)
+        elif local.size:
+            sensitivities.append(q.sensitivity[[int(r) for r in local], :])
         offset += q.size
     return sensitivities
 
@@ -242,31 +230,20 @@ class Chain:
         sensitivities S = [du/dz] (the same multiplications as a sum of per-stage products, in
         fewer sparse loops and sparsity projections)."""
         adjoints = {q.source: lam for q, lam in seeds}
-        terms, counts = [], []
+        sensitivities, hessians = [], []
         for function, values, pieces, constants, _, J, derivatives, lambdas in self._reverse(adjoints):
             hessian = derivatives[1]
-            if hessian.nnz_out(0):
-                terms += [hessian.call([*values, *constants, *lambdas])[0],
-                          *_curved_sensitivities(pieces, hessian.sparsity_out(0))]
-                counts.append(len(pieces))
+            curved = np.unique(np.asarray(hessian.sparsity_out(0).row(), dtype=int))
+            if curved.size:
+                hessians.append(hessian.call([*values, *constants, *lambdas])[0][curved, curved])
+                sensitivities += _curved_sensitivities(pieces, curved)
             sizes = tuple(q.size for q in pieces)
             self._scatter(adjoints, pieces, structural_call(
                 f"rev{'_'.join(map(str, sizes))}", _reverse_product(sizes), [J, *lambdas]))
-        if not counts:
+        if not hessians:
             return ca.MX(self.nz, self.nz)
-        if os.environ.get("SPIKE_MX_CONGRUENCE"):
-            sensitivities, hessians, at = [], [], 0
-            for count in counts:
-                H = terms[at]
-                curved = np.unique(np.asarray(H.sparsity().row(), dtype=int))
-                hessians.append(H[curved, curved])
-                S_u = ca.vertcat(*terms[at + 1:at + 1 + count])
-                sensitivities.append(S_u[[int(r) for r in curved], :])
-                at += 1 + count
-            S = ca.vertcat(*sensitivities)
-            return ca.mtimes([S.T, ca.diagcat(*hessians), S])
-        return structural_call(f"hess{'_'.join(map(str, counts))}", _congruence(tuple(counts)),
-                               terms)[0]
+        S = ca.vertcat(*sensitivities)
+        return ca.mtimes([S.T, ca.diagcat(*hessians), S])
 
     def _reverse(self, adjoints: dict):
         """The stages last to first that reach a seeded output, each with the adjoints of its
