@@ -62,15 +62,17 @@ def _selection(rows: np.ndarray, size: int) -> ca.DM:
 
 
 _STRUCTURAL = {}
+# a stage's S^T H S in straight-line code up to this many SX instructions, else in MX
+STRAIGHT_LINE_LIMIT = 3000
 
 
-def structural_call(kind: str, build, arguments: list) -> list:
-    """``build(*symbols)`` (a list of SX) on the MX ``arguments`` as a call of an SX Function whose
-    inputs have the arguments' exact sparsities: generated C of straight-line multiply-adds over
-    the structural nonzeros (no sparse loops, no copies); one Function per ``kind`` and sparsity
-    tuple, so identical products share code. ``kind`` must determine ``build``. A constant
-    argument (a 0/1 selection of z, a zero) is folded into the Function (its products by 1 and 0
-    vanish)."""
+def structural_function(kind: str, build, arguments: list) -> ca.Function:
+    """``build(*symbols)`` (a list of SX) as an SX Function whose inputs have the exact
+    sparsities of the MX ``arguments`` but the constant ones (a 0/1 selection of z, a zero),
+    which are folded in (their products by 1 and 0 vanish): generated C of straight-line
+    multiply-adds over the structural nonzeros (no sparse loops, no copies). One Function per
+    ``kind`` and sparsity tuple, so identical products share code; ``kind`` must determine
+    ``build``."""
     constant = [a.is_constant() for a in arguments]
     patterns = tuple(ca.evalf(a).serialize() if c else a.sparsity().serialize()
                      for a, c in zip(arguments, constant))
@@ -82,7 +84,13 @@ def structural_call(kind: str, build, arguments: list) -> list:
         _STRUCTURAL[key] = ca.Function(
             f"chain_{kind}_{digest}", [x for x, c in zip(symbols, constant) if not c],
             ca.cse(build(*values)))
-    return _STRUCTURAL[key].call([a for a, c in zip(arguments, constant) if not c])
+    return _STRUCTURAL[key]
+
+
+def structural_call(kind: str, build, arguments: list) -> list:
+    """The outputs of :func:`structural_function` called on the non-constant ``arguments``."""
+    return structural_function(kind, build, arguments).call(
+        [a for a in arguments if not a.is_constant()])
 
 
 def _forward_product(out_sizes: tuple):
@@ -101,6 +109,34 @@ def _reverse_product(piece_sizes: tuple):
         rows = np.cumsum((0,) + piece_sizes)
         return [lam_u[int(a):int(b)] for a, b in zip(rows[:-1], rows[1:])]
     return build
+
+
+def _congruence(counts: tuple, rest: bool):
+    """(H_1, S_1 pieces.., H_2, .., [R]) -> sum_i S_i^T H_i S_i (+ R): S_i the stage's input
+    pieces stacked (``counts`` the number of each stage), the upper triangle computed and
+    mirrored."""
+    def build(*arguments):
+        total, at = ca.SX(0), 0
+        for count in counts:
+            S = ca.vertcat(*arguments[at + 1:at + 1 + count])
+            total = total + ca.mtimes([S.T, arguments[at], S])
+            at += 1 + count
+        upper = ca.triu(total)
+        symmetric = upper + ca.tril(upper.T, False)
+        return [symmetric + arguments[at] if rest else symmetric]
+    return build
+
+
+def _touched_sensitivities(pieces: list, curvature: ca.Sparsity) -> list:
+    """The sensitivities of the stage input ``pieces``, but a structural zero for a piece outside
+    the rows of the stage Hessian's nonzeros ``curvature`` (as :func:`_curved_sensitivities`, for
+    a straight-line product: it needs no row selection)."""
+    curved, sensitivities, offset = set(curvature.row()), [], 0
+    for q in pieces:
+        touched = any(offset + r in curved for r in range(q.size))
+        sensitivities.append(q.sensitivity if touched else ca.MX(*q.sensitivity.shape))
+        offset += q.size
+    return sensitivities
 
 
 def _curved_sensitivities(pieces: list, curved: np.ndarray) -> list:
@@ -230,20 +266,32 @@ class Chain:
         sensitivities S = [du/dz] (the same multiplications as a sum of per-stage products, in
         fewer sparse loops and sparsity projections)."""
         adjoints = {q.source: lam for q, lam in seeds}
-        sensitivities, hessians = [], []
+        sensitivities, hessians, terms, counts = [], [], [], []
         for function, values, pieces, constants, _, J, derivatives, lambdas in self._reverse(adjoints):
             hessian = derivatives[1]
             curved = np.unique(np.asarray(hessian.sparsity_out(0).row(), dtype=int))
             if curved.size:
-                hessians.append(hessian.call([*values, *constants, *lambdas])[0][curved, curved])
-                sensitivities += _curved_sensitivities(pieces, curved)
+                H = hessian.call([*values, *constants, *lambdas])[0]
+                stage_terms = [H, *_touched_sensitivities(pieces, hessian.sparsity_out(0))]
+                single = structural_function(f"hess{len(pieces)}", _congruence((len(pieces),), False),
+                                             stage_terms)
+                if single.n_instructions() <= STRAIGHT_LINE_LIMIT:
+                    terms += stage_terms
+                    counts.append(len(pieces))
+                else:
+                    hessians.append(H[curved, curved])
+                    sensitivities += _curved_sensitivities(pieces, curved)
             sizes = tuple(q.size for q in pieces)
             self._scatter(adjoints, pieces, structural_call(
                 f"rev{'_'.join(map(str, sizes))}", _reverse_product(sizes), [J, *lambdas]))
-        if not hessians:
-            return ca.MX(self.nz, self.nz)
-        S = ca.vertcat(*sensitivities)
-        return ca.mtimes([S.T, ca.diagcat(*hessians), S])
+        rest = []
+        if hessians:
+            S = ca.vertcat(*sensitivities)
+            rest = [ca.mtimes([S.T, ca.diagcat(*hessians), S])]
+        if not counts:
+            return rest[0] if rest else ca.MX(self.nz, self.nz)
+        return structural_call(f"hess{'_'.join(map(str, counts))}_{len(rest)}",
+                               _congruence(tuple(counts), bool(rest)), [*terms, *rest])[0]
 
     def _reverse(self, adjoints: dict):
         """The stages last to first that reach a seeded output, each with the adjoints of its
