@@ -20,6 +20,7 @@ vector-Jacobian product of each set of seeded outputs) once, whatever the number
 from __future__ import annotations
 
 import functools
+import hashlib
 from dataclasses import dataclass
 
 import casadi as ca
@@ -44,7 +45,9 @@ class Quantity:
         CasADi's sparse product a loop each)."""
         rows = np.atleast_1d(np.arange(self.value.numel())[index])
         picked = [int(r) for r in rows]
-        return Quantity(self.value[picked], self.sensitivity[picked, :], self.source,
+        sensitivity = (ca.MX(ca.evalf(self.sensitivity)[picked, :]) if self.sensitivity.is_constant()
+                       else self.sensitivity[picked, :])
+        return Quantity(self.value[picked], sensitivity, self.source,
                         self.rows[rows], self.from_z)
 
     @property
@@ -56,6 +59,84 @@ def _selection(rows: np.ndarray, size: int) -> ca.DM:
     """The 0/1 matrix picking ``rows`` out of a vector of ``size`` entries."""
     return ca.DM.triplet(list(range(rows.size)), [int(r) for r in rows], ca.DM.ones(rows.size),
                          rows.size, size)
+
+
+_STRUCTURAL = {}
+# a stage's S^T H S in straight-line code up to this many SX instructions, else in MX
+STRAIGHT_LINE_LIMIT = 3000
+
+
+def structural_function(kind: str, build, arguments: list) -> ca.Function:
+    """``build(*symbols)`` (a list of SX) as an SX Function whose inputs have the exact
+    sparsities of the MX ``arguments`` but the constant ones (a 0/1 selection of z, a zero),
+    which are folded in (their products by 1 and 0 vanish): generated C of straight-line
+    multiply-adds over the structural nonzeros (no sparse loops, no copies). One Function per
+    ``kind`` and sparsity tuple, so identical products share code; ``kind`` must determine
+    ``build``."""
+    constant = [a.is_constant() for a in arguments]
+    patterns = tuple(ca.evalf(a).serialize() if c else a.sparsity().serialize()
+                     for a, c in zip(arguments, constant))
+    key = (kind, patterns)
+    if key not in _STRUCTURAL:
+        digest = hashlib.sha1(repr(key).encode()).hexdigest()[:10]
+        symbols = [ca.SX.sym(f"a{i}", a.sparsity()) for i, a in enumerate(arguments)]
+        values = [ca.SX(ca.evalf(a)) if c else x for a, c, x in zip(arguments, constant, symbols)]
+        _STRUCTURAL[key] = ca.Function(
+            f"chain_{kind}_{digest}", [x for x, c in zip(symbols, constant) if not c],
+            ca.cse(build(*values)))
+    return _STRUCTURAL[key]
+
+
+def structural_call(kind: str, build, arguments: list) -> list:
+    """The outputs of :func:`structural_function` called on the non-constant ``arguments``."""
+    return structural_function(kind, build, arguments).call(
+        [a for a in arguments if not a.is_constant()])
+
+
+def _forward_product(out_sizes: tuple):
+    """(J, S_1.., S_k) -> J [S_1; ..; S_k] split into the rows of the stage outputs."""
+    def build(J, *pieces):
+        S_out = ca.mtimes(J, ca.vertcat(*pieces))
+        rows = np.cumsum((0,) + out_sizes)
+        return [S_out[int(a):int(b), :] for a, b in zip(rows[:-1], rows[1:])]
+    return build
+
+
+def _reverse_product(piece_sizes: tuple):
+    """(J, lambda_1.., lambda_o) -> J^T [lambda_1; ..] split into the rows of the input pieces."""
+    def build(J, *lambdas):
+        lam_u = ca.mtimes(J.T, ca.vertcat(*lambdas))
+        rows = np.cumsum((0,) + piece_sizes)
+        return [lam_u[int(a):int(b)] for a, b in zip(rows[:-1], rows[1:])]
+    return build
+
+
+def _congruence(counts: tuple, rest: bool):
+    """(H_1, S_1 pieces.., H_2, .., [R]) -> sum_i S_i^T H_i S_i (+ R): S_i the stage's input
+    pieces stacked (``counts`` the number of each stage), the upper triangle computed and
+    mirrored."""
+    def build(*arguments):
+        total, at = ca.SX(0), 0
+        for count in counts:
+            S = ca.vertcat(*arguments[at + 1:at + 1 + count])
+            total = total + ca.mtimes([S.T, arguments[at], S])
+            at += 1 + count
+        upper = ca.triu(total)
+        symmetric = upper + ca.tril(upper.T, False)
+        return [symmetric + arguments[at] if rest else symmetric]
+    return build
+
+
+def _touched_sensitivities(pieces: list, curvature: ca.Sparsity) -> list:
+    """The sensitivities of the stage input ``pieces``, but a structural zero for a piece outside
+    the rows of the stage Hessian's nonzeros ``curvature`` (as :func:`_curved_sensitivities`, for
+    a straight-line product: it needs no row selection)."""
+    curved, sensitivities, offset = set(curvature.row()), [], 0
+    for q in pieces:
+        touched = any(offset + r in curved for r in range(q.size))
+        sensitivities.append(q.sensitivity if touched else ca.MX(*q.sensitivity.shape))
+        offset += q.size
+    return sensitivities
 
 
 def _curved_sensitivities(pieces: list, curved: np.ndarray) -> list:
@@ -152,18 +233,18 @@ class Chain:
         jacobian = derivatives[0]
         values = [ca.vertcat(*[q.value for q in pieces]) for pieces in inputs]
         pieces = [q for group in inputs for q in group]
-        S_u = ca.vertcat(*[q.sensitivity for q in pieces])
+        S_u = [q.sensitivity for q in pieces]
         outputs = function.call([*values, *constants])
         J = jacobian.call([*values, *constants])[0]
-        S_out = ca.mtimes(J, S_u)
+        out_sizes = tuple(o.numel() for o in outputs)
+        S_out = structural_call(f"fwd{'_'.join(map(str, out_sizes))}", _forward_product(out_sizes),
+                                [J, *S_u])
         stage = len(self._stages)
         self._stages.append((function, values, pieces, constants, S_u, J, derivatives))
-        quantities, row = [], 0
+        quantities = []
         for o, value in enumerate(outputs):
             size = value.numel()
-            quantities.append(Quantity(ca.vec(value), S_out[row:row + size, :], (stage, o),
-                                       np.arange(size)))
-            row += size
+            quantities.append(Quantity(ca.vec(value), S_out[o], (stage, o), np.arange(size)))
         return quantities
 
     def gradient(self, q: Quantity) -> ca.MX:
@@ -175,7 +256,8 @@ class Chain:
             seeded = tuple(o for o, lam in enumerate(lambdas) if lam.nnz())
             vjp = seeded_vjp(function, len(values), seeded)
             lam_u = vjp.call([*values, *constants, *(lambdas[o] for o in seeded)])[0]
-            gradient += self._scatter(adjoints, pieces, lam_u)
+            offsets = list(np.cumsum([0] + [q.size for q in pieces]))
+            gradient += self._scatter(adjoints, pieces, ca.vertsplit(lam_u, offsets))
         return gradient
 
     def hessian(self, seeds: list) -> ca.MX:
@@ -184,18 +266,32 @@ class Chain:
         sensitivities S = [du/dz] (the same multiplications as a sum of per-stage products, in
         fewer sparse loops and sparsity projections)."""
         adjoints = {q.source: lam for q, lam in seeds}
-        sensitivities, hessians = [], []
+        sensitivities, hessians, terms, counts = [], [], [], []
         for function, values, pieces, constants, _, J, derivatives, lambdas in self._reverse(adjoints):
             hessian = derivatives[1]
             curved = np.unique(np.asarray(hessian.sparsity_out(0).row(), dtype=int))
             if curved.size:
-                hessians.append(hessian.call([*values, *constants, *lambdas])[0][curved, curved])
-                sensitivities += _curved_sensitivities(pieces, curved)
-            self._scatter(adjoints, pieces, ca.mtimes(J.T, ca.vertcat(*lambdas)))
-        if not hessians:
-            return ca.MX(self.nz, self.nz)
-        S = ca.vertcat(*sensitivities)
-        return ca.mtimes([S.T, ca.diagcat(*hessians), S])
+                H = hessian.call([*values, *constants, *lambdas])[0]
+                stage_terms = [H, *_touched_sensitivities(pieces, hessian.sparsity_out(0))]
+                single = structural_function(f"hess{len(pieces)}", _congruence((len(pieces),), False),
+                                             stage_terms)
+                if single.n_instructions() <= STRAIGHT_LINE_LIMIT:
+                    terms += stage_terms
+                    counts.append(len(pieces))
+                else:
+                    hessians.append(H[curved, curved])
+                    sensitivities += _curved_sensitivities(pieces, curved)
+            sizes = tuple(q.size for q in pieces)
+            self._scatter(adjoints, pieces, structural_call(
+                f"rev{'_'.join(map(str, sizes))}", _reverse_product(sizes), [J, *lambdas]))
+        rest = []
+        if hessians:
+            S = ca.vertcat(*sensitivities)
+            rest = [ca.mtimes([S.T, ca.diagcat(*hessians), S])]
+        if not counts:
+            return rest[0] if rest else ca.MX(self.nz, self.nz)
+        return structural_call(f"hess{'_'.join(map(str, counts))}_{len(rest)}",
+                               _congruence(tuple(counts), bool(rest)), [*terms, *rest])[0]
 
     def _reverse(self, adjoints: dict):
         """The stages last to first that reach a seeded output, each with the adjoints of its
@@ -210,12 +306,11 @@ class Chain:
                            for o in range(function.n_out())]
                 yield (*self._stages[stage], lambdas)
 
-    def _scatter(self, adjoints: dict, pieces: list, lam_u) -> ca.MX:
-        """Adds the adjoint lam_u of a stage's stacked inputs to their sources; returns the part
+    def _scatter(self, adjoints: dict, pieces: list, parts: list) -> ca.MX:
+        """Adds the adjoints ``parts`` of a stage's input pieces to their sources; returns the part
         that falls on z itself (nz)."""
-        on_z, row = ca.MX(self.nz, 1), 0
-        for q in pieces:
-            part = lam_u[row:row + q.size]
+        on_z = ca.MX(self.nz, 1)
+        for q, part in zip(pieces, parts):
             if q.source is not None and part.nnz():
                 function_out = self._stages[q.source[0]][0]
                 scatter = _selection(q.rows, function_out.numel_out(q.source[1])).T
@@ -224,5 +319,4 @@ class Chain:
                                       else contribution)
             elif q.from_z:
                 on_z += ca.mtimes(_selection(q.rows, self.nz).T, part)
-            row += q.size
         return on_z
