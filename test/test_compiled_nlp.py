@@ -3,6 +3,8 @@ against CasADi's AD of the whole node (no compiler needed), and a plan with the 
 against the same plan in the VM (same iterations, same J)."""
 
 import dataclasses
+import subprocess
+import sys
 from pathlib import Path
 
 import casadi as ca
@@ -15,6 +17,7 @@ from ctcr_planner.ocp import Planner, PlannerOptions, PlanProblem, Weights
 from ctcr_planner.ocp.examples import EXAMPLES_DIR, load_example
 from ctcr_planner.ocp.clearance import ClearanceSpec
 from ctcr_planner.ocp.nlp import TranscribedOcp
+from ctcr_planner.ocp.chain import _forward_product, structural_function
 from ctcr_planner.ocp.node_blocks import bound, chain_blocks, sx_blocks
 from ctcr_planner.ocp.problem import VolumeMeasure
 
@@ -180,3 +183,31 @@ def test_planner_node_with_compiled_nlp_plans_the_interpreted_plan(ros, two_plan
     assert result.status == interpreted.status.value, result.message
     assert result.iterations == interpreted.iterations
     assert abs(result.objective - interpreted.objective) <= 1e-9
+
+
+STRUCTURAL_CASE = """
+import casadi as ca
+from ctcr_planner.ocp.chain import _forward_product, structural_function
+J, S = ca.MX.sym("J", ca.Sparsity.lower(3)), ca.MX.sym("S", ca.Sparsity.dense(3, 2))
+print(structural_function("fwd3", _forward_product((3,)), [J, S]).name())
+"""
+
+
+def test_structural_products_are_shared_fold_constants_and_are_named_by_content():
+    """chain.structural_function: one Function per kind and sparsities (a second request returns
+    it), a constant argument folded in (not an input), the product exact, and the name, hence
+    the generated C and its compile-cache key, the same in another process."""
+    build = _forward_product((3,))
+    J, S = ca.MX.sym("J", ca.Sparsity.lower(3)), ca.MX.sym("S", ca.Sparsity.dense(3, 2))
+    product = structural_function("fwd3", build, [J, S])
+    again = [ca.MX.sym("K", ca.Sparsity.lower(3)), ca.MX.sym("T", ca.Sparsity.dense(3, 2))]
+    assert structural_function("fwd3", build, again) is product
+    selection = ca.DM([[1, 0], [0, 0], [0, 1]])
+    folded = structural_function("fwd3", build, [J, ca.MX(selection)])
+    assert folded is not product and folded.n_in() == 1
+    values = ca.DM(ca.Sparsity.lower(3), [1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    np.testing.assert_array_equal(np.array(ca.densify(folded(values))),
+                                  np.array(ca.densify(values)) @ np.array(selection))
+    other = subprocess.run([sys.executable, "-c", STRUCTURAL_CASE], capture_output=True, text=True,
+                           check=True, timeout=120)
+    assert other.stdout.strip() == product.name()

@@ -14,7 +14,11 @@ derivatives are exact, by the chain rule:
 CasADi's AD thus only differentiates a stage in its own inputs (an RK4 step of three tubes: 12),
 and generated C holds each stage Function and its derivative Functions (Jacobian, Hessian, the
 vector-Jacobian product of each set of seeded outputs) once, whatever the number of stages
-(``ocp/node_blocks.py``).
+(``ocp/node_blocks.py``). The products between them (J_F du/dz, J_F^T lambda and a small stage's
+(du/dz)^T H_F du/dz) are SX Functions of the exact sparsities (:func:`structural_function`):
+straight-line multiply-adds instead of CasADi's sparse loops, the compiled node Jacobian 29 %
+and Hessian 16-25 % faster (6.1 plan, alternated with the MX products; warm solve 17 against
+20-23 ms, compile time within the noise).
 """
 
 from __future__ import annotations
@@ -61,8 +65,10 @@ def _selection(rows: np.ndarray, size: int) -> ca.DM:
                          rows.size, size)
 
 
-_STRUCTURAL = {}
-# a stage's S^T H S in straight-line code up to this many SX instructions, else in MX
+_STRUCTURAL = {}   # structural_function's Functions by (kind, sparsities): a few dozen per N
+# A stage's S_u^T H_F S_u in straight-line SX up to this many instructions, else in the MX
+# product: all of it in SX made the N = 4 Hessian 328k instructions (compile 145 s against
+# 70 s); a limit of 8000 was no faster than 3000 and compiled longer (6.1: 29.5 s).
 STRAIGHT_LINE_LIMIT = 3000
 
 
@@ -262,9 +268,10 @@ class Chain:
 
     def hessian(self, seeds: list) -> ca.MX:
         """d2 L / dz2 (nz x nz) of L = sum lambda . q over ``seeds``, (Quantity, lambda) pairs of
-        whole stage outputs: one sparse product S^T diag(H_F) S of the stages' stacked
-        sensitivities S = [du/dz] (the same multiplications as a sum of per-stage products, in
-        fewer sparse loops and sparsity projections)."""
+        whole stage outputs: sum over the stages of S_u^T H_F S_u, S_u = du/dz. A stage whose
+        product is at most STRAIGHT_LINE_LIMIT SX instructions goes into one straight-line SX sum;
+        the larger ones (the Jacobi back steps, the leaf) into one sparse MX product
+        S^T diag(H_F) S of their stacked sensitivities, added to it."""
         adjoints = {q.source: lam for q, lam in seeds}
         sensitivities, hessians, terms, counts = [], [], [], []
         for function, values, pieces, constants, _, J, derivatives, lambdas in self._reverse(adjoints):
