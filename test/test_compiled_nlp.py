@@ -3,6 +3,7 @@ against CasADi's AD of the whole node (no compiler needed), and a plan with the 
 against the same plan in the VM (same iterations, same J)."""
 
 import dataclasses
+import hashlib
 import subprocess
 import sys
 from pathlib import Path
@@ -17,6 +18,7 @@ from ctcr_planner.ocp import Planner, PlannerOptions, PlanProblem, Weights
 from ctcr_planner.ocp.examples import EXAMPLES_DIR, load_example
 from ctcr_planner.ocp.clearance import ClearanceSpec
 from ctcr_planner.ocp.nlp import TranscribedOcp
+from ctcr_planner.ocp import chain
 from ctcr_planner.ocp.chain import _forward_product, structural_function
 from ctcr_planner.ocp.node_blocks import bound, chain_blocks, sx_blocks
 from ctcr_planner.ocp.problem import VolumeMeasure
@@ -186,28 +188,49 @@ def test_planner_node_with_compiled_nlp_plans_the_interpreted_plan(ros, two_plan
 
 
 STRUCTURAL_CASE = """
+import hashlib
 import casadi as ca
+from ctcr_planner.model.compiled import generated_c
 from ctcr_planner.ocp.chain import _forward_product, structural_function
 J, S = ca.MX.sym("J", ca.Sparsity.lower(3)), ca.MX.sym("S", ca.Sparsity.dense(3, 2))
-print(structural_function("fwd3", _forward_product((3,)), [J, S]).name())
+product = structural_function("fwd3", _forward_product((3,)), [J, S], {})
+print(product.name(), hashlib.sha256(generated_c(product).encode()).hexdigest())
 """
 
 
 def test_structural_products_are_shared_fold_constants_and_are_named_by_content():
-    """chain.structural_function: one Function per kind and sparsities (a second request returns
-    it), a constant argument folded in (not an input), the product exact, and the name, hence
-    the generated C and its compile-cache key, the same in another process."""
-    build = _forward_product((3,))
+    """chain.structural_function: one Function per kind and sparsities in a cache (a second
+    request returns it), a constant argument folded in (not an input), the product exact, and
+    its name and generated C (the compile cache's key) the same in another process."""
+    build, cache = _forward_product((3,)), {}
     J, S = ca.MX.sym("J", ca.Sparsity.lower(3)), ca.MX.sym("S", ca.Sparsity.dense(3, 2))
-    product = structural_function("fwd3", build, [J, S])
+    product = structural_function("fwd3", build, [J, S], cache)
     again = [ca.MX.sym("K", ca.Sparsity.lower(3)), ca.MX.sym("T", ca.Sparsity.dense(3, 2))]
-    assert structural_function("fwd3", build, again) is product
+    assert structural_function("fwd3", build, again, cache) is product
     selection = ca.DM([[1, 0], [0, 0], [0, 1]])
-    folded = structural_function("fwd3", build, [J, ca.MX(selection)])
+    folded = structural_function("fwd3", build, [J, ca.MX(selection)], cache)
     assert folded is not product and folded.n_in() == 1
     values = ca.DM(ca.Sparsity.lower(3), [1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
     np.testing.assert_array_equal(np.array(ca.densify(folded(values))),
                                   np.array(ca.densify(values)) @ np.array(selection))
     other = subprocess.run([sys.executable, "-c", STRUCTURAL_CASE], capture_output=True, text=True,
                            check=True, timeout=120)
-    assert other.stdout.strip() == product.name()
+    assert other.stdout.split() == [product.name(),
+                                    hashlib.sha256(generated_c(product).encode()).hexdigest()]
+
+
+@pytest.mark.parametrize("limit", [0, 10 ** 9], ids=["all-in-mx", "all-in-sx"])
+def test_the_chain_hessian_is_the_same_with_its_products_in_mx_or_in_sx(monkeypatch, limit):
+    """chain.STRAIGHT_LINE_LIMIT moves each stage's S^T H S between the straight-line SX sum and
+    the MX product: either way the (partial) Hessian is CasADi's AD of the whole node."""
+    monkeypatch.setattr(chain, "STRAIGHT_LINE_LIMIT", limit)
+    model = KinematicsModel(load_robot(ROBOTS / "two_tubes.yaml"), 1, 4, compiled=False)
+    ocp = TranscribedOcp(model, 2, VolumeMeasure.FTL_DEVIATION, False, True)
+    reference = sx_blocks(ocp._node_function(), ocp.node_rows()["stability"])
+    chained = bound(chain_blocks(ocp, "test_limit"), model.params)
+    rng = np.random.default_rng(6)
+    args, mu = node_point(ocp, rng), rng.standard_normal(reference.values.size1_out(1))
+    for ours, theirs in ((chained.hessian, reference.hessian),
+                         (chained.partial_hessian, reference.partial_hessian)):
+        a, b = (np.array(ca.densify(f(*args, 0.7, mu))) for f in (ours, theirs))
+        assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max()

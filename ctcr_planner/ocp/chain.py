@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import re
 from dataclasses import dataclass
 
 import casadi as ca
@@ -49,9 +50,7 @@ class Quantity:
         CasADi's sparse product a loop each)."""
         rows = np.atleast_1d(np.arange(self.value.numel())[index])
         picked = [int(r) for r in rows]
-        sensitivity = (ca.MX(ca.evalf(self.sensitivity)[picked, :]) if self.sensitivity.is_constant()
-                       else self.sensitivity[picked, :])
-        return Quantity(self.value[picked], sensitivity, self.source,
+        return Quantity(self.value[picked], self.sensitivity[picked, :], self.source,
                         self.rows[rows], self.from_z)
 
     @property
@@ -65,38 +64,33 @@ def _selection(rows: np.ndarray, size: int) -> ca.DM:
                          rows.size, size)
 
 
-_STRUCTURAL = {}   # structural_function's Functions by (kind, sparsities): a few dozen per N
 # A stage's S_u^T H_F S_u in straight-line SX up to this many instructions, else in the MX
 # product: all of it in SX made the N = 4 Hessian 328k instructions (compile 145 s against
 # 70 s); a limit of 8000 was no faster than 3000 and compiled longer (6.1: 29.5 s).
 STRAIGHT_LINE_LIMIT = 3000
 
 
-def structural_function(kind: str, build, arguments: list) -> ca.Function:
+def structural_function(kind: str, build, arguments: list, cache: dict) -> ca.Function:
     """``build(*symbols)`` (a list of SX) as an SX Function whose inputs have the exact
-    sparsities of the MX ``arguments`` but the constant ones (a 0/1 selection of z, a zero),
-    which are folded in (their products by 1 and 0 vanish): generated C of straight-line
-    multiply-adds over the structural nonzeros (no sparse loops, no copies). One Function per
-    ``kind`` and sparsity tuple, so identical products share code; ``kind`` must determine
-    ``build``."""
+    sparsities of the MX ``arguments`` but the constant ones, which are folded in: generated C
+    of straight-line multiply-adds over the structural nonzeros (no sparse loops, no copies).
+    The constants must be structure, not data (0/1 selections of z, structural zeros): their
+    values are part of the key and of the C. One Function per ``kind`` and sparsity tuple in
+    ``cache`` (a Chain's), so identical products share code; ``kind`` must determine ``build``.
+    The name is a digest of the key: the same C in every process (the compile cache's key)."""
     constant = [a.is_constant() for a in arguments]
     patterns = tuple(ca.evalf(a).serialize() if c else a.sparsity().serialize()
                      for a, c in zip(arguments, constant))
     key = (kind, patterns)
-    if key not in _STRUCTURAL:
-        digest = hashlib.sha1(repr(key).encode()).hexdigest()[:10]
+    if key not in cache:
+        digest = hashlib.sha1(repr(key).encode()).hexdigest()[:12]
         symbols = [ca.SX.sym(f"a{i}", a.sparsity()) for i, a in enumerate(arguments)]
         values = [ca.SX(ca.evalf(a)) if c else x for a, c, x in zip(arguments, constant, symbols)]
-        _STRUCTURAL[key] = ca.Function(
-            f"chain_{kind}_{digest}", [x for x, c in zip(symbols, constant) if not c],
+        prefix = re.match(r"[a-z]+", kind).group()
+        cache[key] = ca.Function(
+            f"chain_{prefix}_{digest}", [x for x, c in zip(symbols, constant) if not c],
             ca.cse(build(*values)))
-    return _STRUCTURAL[key]
-
-
-def structural_call(kind: str, build, arguments: list) -> list:
-    """The outputs of :func:`structural_function` called on the non-constant ``arguments``."""
-    return structural_function(kind, build, arguments).call(
-        [a for a in arguments if not a.is_constant()])
+    return cache[key]
 
 
 def _forward_product(out_sizes: tuple):
@@ -215,8 +209,15 @@ class Chain:
     def __init__(self, z: ca.MX):
         self.z = z
         self.nz = z.numel()
-        # (function, input values, input pieces, constants, du/dz, J_F, derivatives)
+        # (function, input values, input pieces, constants, [d piece / dz], J_F, derivatives)
         self._stages = []
+        self._products = {}   # structural_function's cache: the products of this chain
+
+    def _product(self, kind: str, build, arguments: list) -> list:
+        """The outputs of this chain's :func:`structural_function` called on the non-constant
+        ``arguments``."""
+        return structural_function(kind, build, arguments, self._products).call(
+            [a for a in arguments if not a.is_constant()])
 
     def variable(self, index) -> Quantity:
         """The entries ``index`` (a slice or indices) of z."""
@@ -243,7 +244,7 @@ class Chain:
         outputs = function.call([*values, *constants])
         J = jacobian.call([*values, *constants])[0]
         out_sizes = tuple(o.numel() for o in outputs)
-        S_out = structural_call(f"fwd{'_'.join(map(str, out_sizes))}", _forward_product(out_sizes),
+        S_out = self._product(f"fwd{'_'.join(map(str, out_sizes))}", _forward_product(out_sizes),
                                 [J, *S_u])
         stage = len(self._stages)
         self._stages.append((function, values, pieces, constants, S_u, J, derivatives))
@@ -276,12 +277,16 @@ class Chain:
         sensitivities, hessians, terms, counts = [], [], [], []
         for function, values, pieces, constants, _, J, derivatives, lambdas in self._reverse(adjoints):
             hessian = derivatives[1]
+            if not hessian.sparsity_out(0).is_symmetric():   # _congruence mirrors a triangle
+                raise ValueError(f"{hessian.name()}: a stage Hessian must be stored whole")
             curved = np.unique(np.asarray(hessian.sparsity_out(0).row(), dtype=int))
             if curved.size:
                 H = hessian.call([*values, *constants, *lambdas])[0]
                 stage_terms = [H, *_touched_sensitivities(pieces, hessian.sparsity_out(0))]
+                # its size in straight-line code, from a candidate not kept (the large ones
+                # go to the MX product and would only hold memory)
                 single = structural_function(f"hess{len(pieces)}", _congruence((len(pieces),), False),
-                                             stage_terms)
+                                             stage_terms, {})
                 if single.n_instructions() <= STRAIGHT_LINE_LIMIT:
                     terms += stage_terms
                     counts.append(len(pieces))
@@ -289,7 +294,7 @@ class Chain:
                     hessians.append(H[curved, curved])
                     sensitivities += _curved_sensitivities(pieces, curved)
             sizes = tuple(q.size for q in pieces)
-            self._scatter(adjoints, pieces, structural_call(
+            self._scatter(adjoints, pieces, self._product(
                 f"rev{'_'.join(map(str, sizes))}", _reverse_product(sizes), [J, *lambdas]))
         rest = []
         if hessians:
@@ -297,7 +302,7 @@ class Chain:
             rest = [ca.mtimes([S.T, ca.diagcat(*hessians), S])]
         if not counts:
             return rest[0] if rest else ca.MX(self.nz, self.nz)
-        return structural_call(f"hess{'_'.join(map(str, counts))}_{len(rest)}",
+        return self._product(f"hess{'_'.join(map(str, counts))}_{len(rest)}",
                                _congruence(tuple(counts), bool(rest)), [*terms, *rest])[0]
 
     def _reverse(self, adjoints: dict):
