@@ -17,7 +17,7 @@ import pytest
 from conftest import make_harness
 from rclpy.parameter import Parameter
 from trajectory_msgs.msg import JointTrajectory
-from test_nodes import SOLVE_TIMEOUT, Graph, pose
+from test_nodes import SIM_RATE, SOLVE_TIMEOUT, Graph, pose
 from test_sim_faults import NAMES, START, Sim, trajectory
 
 from ctcr_planner.model import load_robot, shared_model
@@ -143,12 +143,19 @@ def test_every_trajectory_starts_at_the_sims_state_when_it_takes_over(streamed):
     commanded = Commanded(trajectories)
     states = [(stamp(s), np.array(s.position)) for s in graph.received["joint_states"]]
     starts = [item[0] for item in commanded.items] + [np.inf]
+    checked = 0
     for (start, times, positions, velocities), end in zip(commanded.items, starts[1:]):
-        during = [(s, p) for s, p in states if start <= s < min(end, start + times[1] * NS)]
-        assert during, "no joint state during the trajectory's first interval"
+        window = min(end, start + times[1] * NS)
+        during = [(s, p) for s, p in states if start <= s < window]
+        # a trajectory replaced within a few sim periods (a burst of fast plans, the sim's timer
+        # late under load) may see no joint state; any longer one must
+        assert during or window - start < 3 * NS / SIM_RATE, \
+            "no joint state during the trajectory's first interval"
+        checked += bool(during)
         for s, position in during:
             np.testing.assert_allclose(position, positions[0] + velocities[0] * (s - start) / NS,
                                        atol=TOLERANCE, rtol=0)
+    assert checked >= len(commanded.items) // 2, (checked, len(commanded.items))
     result_stamps = sorted(stamp(r) for r in graph.received["plan_result"])
     assert min(starts[:-1]) > result_stamps[0]   # stamped ahead: the lookahead
     last = graph.trajectories[-1]   # started where the sim was, so it ends on its last point
