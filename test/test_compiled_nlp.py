@@ -19,7 +19,7 @@ from ctcr_planner.ocp.examples import EXAMPLES_DIR, load_example
 from ctcr_planner.ocp.clearance import ClearanceSpec
 from ctcr_planner.ocp.nlp import TranscribedOcp
 from ctcr_planner.ocp import chain
-from ctcr_planner.ocp.chain import _forward_product, structural_function
+from ctcr_planner.ocp.chain import _split_product, structural_function
 from ctcr_planner.ocp.node_blocks import bound, chain_blocks, sx_blocks
 from ctcr_planner.ocp.problem import VolumeMeasure
 
@@ -191,9 +191,9 @@ STRUCTURAL_CASE = """
 import hashlib
 import casadi as ca
 from ctcr_planner.model.compiled import generated_c
-from ctcr_planner.ocp.chain import _forward_product, structural_function
+from ctcr_planner.ocp.chain import _split_product, structural_function
 J, S = ca.MX.sym("J", ca.Sparsity.lower(3)), ca.MX.sym("S", ca.Sparsity.dense(3, 2))
-product = structural_function("fwd3", _forward_product((3,)), [J, S], {})
+product = structural_function("fwd3", _split_product((3,)), [J, S], {})
 print(product.name(), hashlib.sha256(generated_c(product).encode()).hexdigest())
 """
 
@@ -202,7 +202,7 @@ def test_structural_products_are_shared_fold_constants_and_are_named_by_content(
     """chain.structural_function: one Function per kind and sparsities in a cache (a second
     request returns it), a constant argument folded in (not an input), the product exact, and
     its name and generated C (the compile cache's key) the same in another process."""
-    build, cache = _forward_product((3,)), {}
+    build, cache = _split_product((3,)), {}
     J, S = ca.MX.sym("J", ca.Sparsity.lower(3)), ca.MX.sym("S", ca.Sparsity.dense(3, 2))
     product = structural_function("fwd3", build, [J, S], cache)
     again = [ca.MX.sym("K", ca.Sparsity.lower(3)), ca.MX.sym("T", ca.Sparsity.dense(3, 2))]

@@ -70,6 +70,12 @@ def _selection(rows: np.ndarray, size: int) -> ca.DM:
 STRAIGHT_LINE_LIMIT = 3000
 
 
+def _structural_key(kind: str, arguments: list) -> tuple:
+    """(kind, the sparsity of each MX argument, or its value if constant)."""
+    return kind, tuple(ca.evalf(a).serialize() if a.is_constant() else a.sparsity().serialize()
+                       for a in arguments)
+
+
 def structural_function(kind: str, build, arguments: list, cache: dict) -> ca.Function:
     """``build(*symbols)`` (a list of SX) as an SX Function whose inputs have the exact
     sparsities of the MX ``arguments`` but the constant ones, which are folded in: generated C
@@ -79,9 +85,7 @@ def structural_function(kind: str, build, arguments: list, cache: dict) -> ca.Fu
     ``cache`` (a Chain's), so identical products share code; ``kind`` must determine ``build``.
     The name is a digest of the key: the same C in every process (the compile cache's key)."""
     constant = [a.is_constant() for a in arguments]
-    patterns = tuple(ca.evalf(a).serialize() if c else a.sparsity().serialize()
-                     for a, c in zip(arguments, constant))
-    key = (kind, patterns)
+    key = _structural_key(kind, arguments)
     if key not in cache:
         digest = hashlib.sha1(repr(key).encode()).hexdigest()[:12]
         symbols = [ca.SX.sym(f"a{i}", a.sparsity()) for i, a in enumerate(arguments)]
@@ -93,21 +97,14 @@ def structural_function(kind: str, build, arguments: list, cache: dict) -> ca.Fu
     return cache[key]
 
 
-def _forward_product(out_sizes: tuple):
-    """(J, S_1.., S_k) -> J [S_1; ..; S_k] split into the rows of the stage outputs."""
-    def build(J, *pieces):
-        S_out = ca.mtimes(J, ca.vertcat(*pieces))
-        rows = np.cumsum((0,) + out_sizes)
-        return [S_out[int(a):int(b), :] for a, b in zip(rows[:-1], rows[1:])]
-    return build
-
-
-def _reverse_product(piece_sizes: tuple):
-    """(J, lambda_1.., lambda_o) -> J^T [lambda_1; ..] split into the rows of the input pieces."""
-    def build(J, *lambdas):
-        lam_u = ca.mtimes(J.T, ca.vertcat(*lambdas))
-        rows = np.cumsum((0,) + piece_sizes)
-        return [lam_u[int(a):int(b)] for a, b in zip(rows[:-1], rows[1:])]
+def _split_product(sizes: tuple, transposed: bool = False):
+    """(J, X_1.., X_k) -> J [X_1; ..; X_k] (J^T if ``transposed``) split into blocks of
+    ``sizes`` rows: J S_u into the stage outputs' sensitivities, J^T lambda into the input
+    pieces' adjoints."""
+    def build(J, *blocks):
+        product = ca.mtimes(J.T if transposed else J, ca.vertcat(*blocks))
+        rows = np.cumsum((0,) + sizes)
+        return [product[int(a):int(b), :] for a, b in zip(rows[:-1], rows[1:])]
     return build
 
 
@@ -127,13 +124,28 @@ def _congruence(counts: tuple, rest: bool):
     return build
 
 
-def _touched_sensitivities(pieces: list, curvature: ca.Sparsity) -> list:
-    """The sensitivities of the stage input ``pieces``, but a structural zero for a piece outside
-    the rows of the stage Hessian's nonzeros ``curvature`` (as :func:`_curved_sensitivities`, for
-    a straight-line product: it needs no row selection)."""
-    curved, sensitivities, offset = set(curvature.row()), [], 0
+_STRAIGHT_LINE_SIZES = {}   # _straight_line_size by its product's key: ints only
+
+
+def _straight_line_size(count: int, stage_terms: list) -> int:
+    """SX instructions of a stage's S_u^T H_F S_u in straight-line code, from a candidate
+    Function not kept (the large ones go to the MX product and would only hold memory); the
+    count is remembered by the candidate's key, so the full and the partial Hessian of a node
+    and every later build of the same chain do not build it again."""
+    key = _structural_key(f"hess{count}", stage_terms)
+    if key not in _STRAIGHT_LINE_SIZES:
+        _STRAIGHT_LINE_SIZES[key] = structural_function(
+            f"hess{count}", _congruence((count,), False), stage_terms, {}).n_instructions()
+    return _STRAIGHT_LINE_SIZES[key]
+
+
+def _touched_sensitivities(pieces: list, curved: np.ndarray) -> list:
+    """The sensitivities of the stage input ``pieces``, but a structural zero for a piece none of
+    whose rows is ``curved`` (as :func:`_curved_sensitivities`, for a straight-line product: it
+    needs no row selection)."""
+    sensitivities, offset = [], 0
     for q in pieces:
-        touched = any(offset + r in curved for r in range(q.size))
+        touched = np.any((curved >= offset) & (curved < offset + q.size))
         sensitivities.append(q.sensitivity if touched else ca.MX(*q.sensitivity.shape))
         offset += q.size
     return sensitivities
@@ -209,7 +221,7 @@ class Chain:
     def __init__(self, z: ca.MX):
         self.z = z
         self.nz = z.numel()
-        # (function, input values, input pieces, constants, [d piece / dz], J_F, derivatives)
+        # (function, input values, input pieces, constants, J_F, derivatives)
         self._stages = []
         self._products = {}   # structural_function's cache: the products of this chain
 
@@ -240,14 +252,13 @@ class Chain:
         jacobian = derivatives[0]
         values = [ca.vertcat(*[q.value for q in pieces]) for pieces in inputs]
         pieces = [q for group in inputs for q in group]
-        S_u = [q.sensitivity for q in pieces]
         outputs = function.call([*values, *constants])
         J = jacobian.call([*values, *constants])[0]
         out_sizes = tuple(o.numel() for o in outputs)
-        S_out = self._product(f"fwd{'_'.join(map(str, out_sizes))}", _forward_product(out_sizes),
-                                [J, *S_u])
+        S_out = self._product(f"fwd{'_'.join(map(str, out_sizes))}", _split_product(out_sizes),
+                              [J, *(q.sensitivity for q in pieces)])
         stage = len(self._stages)
-        self._stages.append((function, values, pieces, constants, S_u, J, derivatives))
+        self._stages.append((function, values, pieces, constants, J, derivatives))
         quantities = []
         for o, value in enumerate(outputs):
             size = value.numel()
@@ -259,7 +270,7 @@ class Chain:
         Jacobian-vector products (no sensitivities needed)."""
         adjoints = {q.source: ca.MX(ca.DM.ones(1))}
         gradient = ca.MX(self.nz, 1)
-        for function, values, pieces, constants, _, _, _, lambdas in self._reverse(adjoints):
+        for function, values, pieces, constants, _, _, lambdas in self._reverse(adjoints):
             seeded = tuple(o for o, lam in enumerate(lambdas) if lam.nnz())
             vjp = seeded_vjp(function, len(values), seeded)
             lam_u = vjp.call([*values, *constants, *(lambdas[o] for o in seeded)])[0]
@@ -275,19 +286,15 @@ class Chain:
         S^T diag(H_F) S of their stacked sensitivities, added to it."""
         adjoints = {q.source: lam for q, lam in seeds}
         sensitivities, hessians, terms, counts = [], [], [], []
-        for function, values, pieces, constants, _, J, derivatives, lambdas in self._reverse(adjoints):
+        for function, values, pieces, constants, J, derivatives, lambdas in self._reverse(adjoints):
             hessian = derivatives[1]
             if not hessian.sparsity_out(0).is_symmetric():   # _congruence mirrors a triangle
                 raise ValueError(f"{hessian.name()}: a stage Hessian must be stored whole")
             curved = np.unique(np.asarray(hessian.sparsity_out(0).row(), dtype=int))
             if curved.size:
                 H = hessian.call([*values, *constants, *lambdas])[0]
-                stage_terms = [H, *_touched_sensitivities(pieces, hessian.sparsity_out(0))]
-                # its size in straight-line code, from a candidate not kept (the large ones
-                # go to the MX product and would only hold memory)
-                single = structural_function(f"hess{len(pieces)}", _congruence((len(pieces),), False),
-                                             stage_terms, {})
-                if single.n_instructions() <= STRAIGHT_LINE_LIMIT:
+                stage_terms = [H, *_touched_sensitivities(pieces, curved)]
+                if _straight_line_size(len(pieces), stage_terms) <= STRAIGHT_LINE_LIMIT:
                     terms += stage_terms
                     counts.append(len(pieces))
                 else:
@@ -295,7 +302,8 @@ class Chain:
                     sensitivities += _curved_sensitivities(pieces, curved)
             sizes = tuple(q.size for q in pieces)
             self._scatter(adjoints, pieces, self._product(
-                f"rev{'_'.join(map(str, sizes))}", _reverse_product(sizes), [J, *lambdas]))
+                f"rev{'_'.join(map(str, sizes))}", _split_product(sizes, transposed=True),
+                [J, *lambdas]))
         rest = []
         if hessians:
             S = ca.vertcat(*sensitivities)
