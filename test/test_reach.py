@@ -1,6 +1,7 @@
 """Reach mode (issue 15): random reachable targets are reached within 1 mm (and 1 degree), checked
 by an independent integrator (scipy, reference_bvp); unreachable ones get the nearest reachable
-tip; the IK, the derived y_FTL, the out-of-time fallback and the ``ik`` verb."""
+tip (a stable plan, also where the plan to the nearest pose fails: then the penalty-mode plan); the
+IK, the derived y_FTL, the out-of-time fallback and the ``ik`` verb."""
 
 import dataclasses
 import json
@@ -11,8 +12,9 @@ import pytest
 from ctcr_planner.model import FollowTheLeaderCurve, load_robot, shared_model
 from ctcr_planner.model.ftl import check_follow_the_leader
 from ctcr_planner.model.robot import sample_configurations
-from ctcr_planner.ocp import (OrientationMode, Planner, PlanProblem, PlanStatus, TerminalMode,
-                              Weights)
+from ctcr_planner.ocp import (OrientationMode, Planner, PlanProblem, PlanResult, PlanStatus,
+                              TerminalMode, Weights)
+from ctcr_planner.ocp import reach
 from ctcr_planner.ocp.ik import angle_between, nearest_equivalent
 from ctcr_planner.ocp.problem import NAVIGATION_DISTANCE_SMOOTHING
 from reference_bvp import reference_solve
@@ -94,6 +96,84 @@ def test_an_unreachable_target_gets_a_plan_to_the_nearest_reachable_tip(planner)
     sampled = min(np.linalg.norm(model.solve(y).tip_position - problem.target_position)
                   for y in sample_configurations(ROBOT, 300, np.random.default_rng(1)))
     assert distance <= sampled + 1e-6
+
+
+# Outside the workspace (tube 1 is 0.33 m long): seeded random directions at 0.35-0.6 m from the
+# base, and first one of bench/reach.py's (seed 0) whose nearest pose (found by the IK from the 6.1
+# start, m = 10) has margin 0.031 < delta: reach mode's attempt stops at its iteration limit and
+# the straight-line motion there is unstable (before: the answer was UNSTABLE; chaotic: the target
+# rounded to 8 digits is planned to the nearest pose directly).
+def outside_targets(count: int, rng) -> list:
+    """Random directions of the upper half space (z > 0, as bench/reach.py --outside)."""
+    directions = rng.standard_normal((count, 3))
+    directions[:, 2] = np.abs(directions[:, 2])
+    distances = rng.uniform(0.35, 0.6, count)
+    return list(directions / np.linalg.norm(directions, axis=1, keepdims=True) * distances[:, None])
+
+
+OUTSIDE = ([np.array([0.028693098641348738, -0.07714140001549652, 0.36193173997732386])]
+           + outside_targets(4, np.random.default_rng(7)))
+
+
+@pytest.fixture(scope="module")
+def planner_m10():
+    return Planner(ROBOT, intervals=10, share_builds=True)
+
+
+def assert_stable_unreachable(result, problem):
+    """UNREACHABLE with a verified plan that keeps half the margin, its tip error that of its end."""
+    assert result.status == PlanStatus.UNREACHABLE, result.message
+    assert result.backbones is not None and len(result.backbones) == len(result.controls)
+    assert result.stability_margin >= problem.stability_margin / 2, result.message
+    np.testing.assert_allclose(result.final_tip_position, result.backbones[-1].tip_position, atol=1e-7)
+    assert result.tip_position_error == pytest.approx(
+        np.linalg.norm(result.final_tip_position - problem.target_position), rel=1e-9)
+    np.testing.assert_allclose(result.controls[0], problem.initial_controls, atol=1e-12)
+
+
+@pytest.mark.parametrize("target", range(len(OUTSIDE)))
+def test_every_sampled_outside_target_gets_a_stable_plan_towards_it(planner_m10, target):
+    problem = reach_problem(PAPER_START, PAPER_START, target_position=OUTSIDE[target])
+    result = planner_m10.solve(problem)
+    assert_stable_unreachable(result, problem)
+    assert result.tip_position_error >= np.linalg.norm(OUTSIDE[target]) - ROBOT.max_lengths[0]
+
+
+def test_a_nearest_pose_without_a_verified_plan_gets_the_penalty_mode_plan(planner, monkeypatch):
+    """Reach mode's attempts towards the nearest pose fail (one iteration each) and the
+    straight-line motion there is not verified: the answer is the penalty-mode plan, UNREACHABLE,
+    not the failed motion's status."""
+    monkeypatch.setattr(reach, "REACH_ITERATION_LIMIT", 1)
+    monkeypatch.setattr(planner, "interpolated_plan", lambda *_: PlanResult(
+        PlanStatus.UNSTABLE, "unstable plan: planted"))
+    problem = reach_problem(PAPER_START, PAPER_START, target_position=np.array([0.25, 0.0, 0.35]))
+    result = planner.solve(problem)
+    assert_stable_unreachable(result, problem)
+    assert "nearest reachable tip" in result.message and "UNSTABLE" in result.message
+    assert "penalty-mode plan" in result.message and "planted" in result.message
+
+
+def test_a_failed_straight_line_fallback_says_so(planner, monkeypatch):
+    """Every attempt fails and the straight-line motion to the IK solution fails verification:
+    its status and reason, never "verified ... feasible"."""
+    monkeypatch.setattr(reach, "REACH_ITERATION_LIMIT", 1)
+    monkeypatch.setattr(planner, "interpolated_plan", lambda *_: PlanResult(
+        PlanStatus.UNSTABLE, "unstable plan: planted"))
+    result = planner.solve(reach_problem(PAPER_START, TARGETS[0]))
+    assert result.status == PlanStatus.UNSTABLE
+    assert "fails verification: unstable plan: planted" in result.message
+    assert "feasible" not in result.message
+
+
+def test_without_any_ik_pose_the_answer_is_the_penalty_mode_plan(planner, monkeypatch):
+    """Every IK start fails (no solution, no nearest pose): the request in penalty mode, whose
+    plan ends a few millimetres off a reachable target with the 6.1 weights (UNREACHABLE)."""
+    monkeypatch.setattr(planner, "ik_search", lambda *_: reach.Terminals([], None))
+    problem = reach_problem(PAPER_START, TARGETS[1])
+    result = planner.solve(problem)
+    assert_stable_unreachable(result, problem)
+    assert "every inverse-kinematics start failed" in result.message
+    assert "penalty-mode plan" in result.message
 
 
 def test_ik_angles_are_the_equivalents_nearest_a_start_with_large_rotations(planner):

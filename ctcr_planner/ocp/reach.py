@@ -10,8 +10,11 @@ terminal configuration (among obstacles: the first of ``avoidance.start_path``'s
 the clearance), with the equilibria at the nodes (a feasible start), and is stopped after
 REACH_ITERATION_LIMIT iterations; at most MAX_REACH_ATTEMPTS attempts, then the verified
 straight-line motion to the first solution is the plan. A target no IK start reaches (searched
-within IK_TIME_SHARE of the time limit) is UNREACHABLE, planned to the nearest reachable pose. The
-time limit covers the whole request.
+within IK_TIME_SHARE of the time limit) is UNREACHABLE, planned to the nearest reachable pose.
+Without that pose (every IK start failed), or when no verified plan ends there (the IK's
+configuration for it may be below the stability margin, and the motion to it may pass one that is),
+the plan is the request in penalty mode (:func:`best_reachable`): the best verified plan towards
+the target for its weights, with the stability guard. The time limit covers the whole request.
 
 Reference: a request with the FTL deviation (13), lambda2 > 0 and no y_FTL gets the
 follow-the-leader configuration that reaches the target position, nearest y(0); without one (an
@@ -132,31 +135,40 @@ def reach(planner, built: BuiltNlp, problem: PlanProblem, initial, state, termin
         failures.append(result.message)
         if result.status == PlanStatus.TIME_LIMIT:
             break
-    if first is None and terminals.nearest is not None:
-        return unreachable(planner, built, problem, initial, terminals.nearest, callback, budget)
     if first is None:
-        return PlanResult(PlanStatus.SOLVER_ERROR, "no terminal configuration: every inverse-"
-                          "kinematics start failed" + "".join(f"; {f}" for f in failures),
-                          request_id=problem.request_id, length_unit=problem.length_unit)
+        return unreachable(planner, built, problem, initial, terminals.nearest, callback, budget)
     fallback = planner.interpolated_plan(built, problem, initial, first)
-    fallback.message = ("no optimal plan (" + "; ".join(failures) + "): the plan is the "
-                        "verified straight-line motion in the joints to the first IK solution, "
-                        "feasible but not optimal")
+    if fallback.status.has_plan:
+        fallback.message = ("no optimal plan (" + "; ".join(failures) + "): the plan is the "
+                            "verified straight-line motion in the joints to the first IK solution, "
+                            "feasible but not optimal")
+    else:
+        fallback.message = ("no optimal plan (" + "; ".join(failures) + "), and the straight-line "
+                            f"motion to the first IK solution fails verification: {fallback.message}")
     return fallback
 
 
-def unreachable(planner, built: BuiltNlp, problem: PlanProblem, initial, nearest: IkSolution,
-                callback, budget: Budget) -> PlanResult:
-    """The target is outside the workspace (no IK start reaches it): plan to the nearest
-    reachable pose in CONSTRAINT mode, report UNREACHABLE with its distance to the target."""
+def unreachable(planner, built: BuiltNlp, problem: PlanProblem, initial,
+                nearest: IkSolution | None, callback, budget: Budget) -> PlanResult:
+    """No IK start reaches the target (outside the workspace): plan to the nearest reachable pose
+    in CONSTRAINT mode and report UNREACHABLE with its distance to the target; without that pose
+    (every IK start failed), or if no verified plan ends there, the :func:`best_reachable` plan."""
+    if nearest is None:
+        return best_reachable(planner, problem, initial, callback, budget,
+                              "every inverse-kinematics start failed")
     retarget = dataclasses.replace(problem, target_position=nearest.tip_position,
                                    target_tangent=nearest.tip_tangent,
                                    target_quaternion=nearest.tip_quaternion)
     reachable = dataclasses.replace(nearest, position_error=0.0, orientation_error=0.0)
     result = reach(planner, built, retarget, initial, None, Terminals([reachable], None), callback,
                    budget)
-    if not result.status.has_plan:
+    if result.status in (PlanStatus.CANCELLED, PlanStatus.PREEMPTED):
         return result
+    if not result.status.has_plan:
+        return best_reachable(planner, problem, initial, callback, budget,
+                              f"the plan to the nearest reachable tip found by the inverse "
+                              f"kinematics, {1e3 * nearest.position_error:.3f} mm from r_tar, "
+                              f"failed ({result.status.name}: {result.message})")
     result.tip_position_error = float(np.linalg.norm(result.final_tip_position
                                                      - problem.target_position))
     result.tip_tangent_error = tangent_error(problem, result.backbones[-1].tip_tangent)
@@ -167,6 +179,20 @@ def unreachable(planner, built: BuiltNlp, problem: PlanProblem, initial, nearest
                       + (f" and {np.degrees(nearest.orientation_error):.3f} deg from its "
                          "orientation" if nearest.orientation_error > 0 else "")
                       + f"; the plan ends there ({result.message})")
+    return result
+
+
+def best_reachable(planner, problem: PlanProblem, initial, callback, budget: Budget,
+                   why: str) -> PlanResult:
+    """The request in penalty mode (M1 (10) instead of the reach rows) from the constant start
+    y(t) = y(0), in the time left: the best verified plan towards the target for the request's
+    weights, with the stability guard; UNREACHABLE where it ends outside the tolerances. ``why``
+    (reach mode's plan was not possible) starts its message."""
+    penalty = dataclasses.replace(problem, terminal_mode=TerminalMode.PENALTY)
+    built = planner.built_nlp(penalty)
+    start = planner.interpolated_start(built, penalty, initial, penalty.initial_controls)
+    result = planner.run(built, penalty, start, callback, budget)
+    result.message = f"{why}; the plan is the penalty-mode plan towards it: {result.message}"
     return result
 
 
