@@ -6,12 +6,15 @@ Prints the CPU line; the one-off build of the compiled node blocks (``PlannerOpt
 True)``) of the 6.1 plan and of N = 2 and 4 into a fresh cache directory (compile time), then the
 cache hit of a second Planner and of another robot with two tubes (the C holds no robot); the 6.1
 plan (bench/ocp.py's case: Table 1, lambda2 = 50, m = 10, FTL deviation) cold and warm (from
-lambda2 = 100), compiled against interpreted: CPU of ``Planner.solve`` (verification included)
-and of its NLP function evaluations (the rest is IPOPT, MUMPS and Python), the best of
-``--rounds`` interleaved rounds, iterations and the J difference; then the cold plan for
+lambda2 = 100) on three paths, interleaved: compiled (NLP blocks and forward kinematics), the
+interpreted path (everything in CasADi's VM, forward kinematics too: ``CTCR_COMPILED=0``, what a
+machine without a C compiler runs, and the code before issue 17) and the NLP in the VM with the
+forward kinematics compiled (``PlannerOptions()``'s default). For each: CPU of ``Planner.solve``
+(verification included) and of its NLP function evaluations (the rest is IPOPT, MUMPS and
+Python), the best of ``--rounds`` rounds, iterations and the J difference; then the cold plan for
 m = 5..80 and for N = 2..4 tubes (a reach-by-penalty request on each robot, m = 10).
 ``--examples``: instead, every shipped example and paper-table variant (Tables 2 and 3, 6.2,
-6.3, high_curvature_turn, the obstacle scenes) planned compiled and in the VM: statuses,
+6.3, high_curvature_turn, the obstacle scenes) planned compiled and interpreted: statuses,
 iterations, J difference.
 """
 
@@ -28,6 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(ROOT / "bench")]
 
 from ctcr_planner.model import KinematicsModel, load_robot  # noqa: E402
+from ctcr_planner.model.compiled import SWITCH  # noqa: E402
 from ctcr_planner.ocp import Planner, PlannerOptions, PlanProblem, Weights  # noqa: E402
 from ctcr_planner.ocp.examples import EXAMPLES_DIR, load_example  # noqa: E402
 from machine import machine_line  # noqa: E402
@@ -42,34 +46,58 @@ def cpu(fn):
     return value, time.process_time() - tic
 
 
-def planners(robot, m):
-    return {mode: Planner(robot, m, PlannerOptions(compiled=mode)) for mode in (True, False)}
+# The three paths of the module docstring: (label, PlannerOptions.compiled, CTCR_COMPILED for the
+# forward kinematics, read when the Planner's model is built).
+PATHS = {"compiled": ("compiled", True, "1"),
+         "interpreted": ("interpreted", False, "0"),
+         "vm_nlp": ("NLP in the VM, FK compiled", False, "1")}
 
 
-def compare(pair, problem, rounds, warm_from=None):
-    """{mode: (best CPU of solve, best CPU of the NLP function evaluations in it (IPOPT's
+def planners(robot, m, paths=tuple(PATHS)):
+    """{path: Planner} of the robot for each of ``paths`` (keys of PATHS)."""
+    built = {}
+    previous = os.environ.get(SWITCH)
+    try:
+        for path in paths:
+            _, nlp, kinematics = PATHS[path]
+            os.environ[SWITCH] = kinematics
+            built[path] = Planner(robot, m, PlannerOptions(compiled=nlp))
+            assert built[path].model.evaluation.compiled == (kinematics == "1"), path
+    finally:
+        if previous is None:
+            del os.environ[SWITCH]
+        else:
+            os.environ[SWITCH] = previous
+    return built
+
+
+def compare(paths, problem, rounds, warm_from=None):
+    """{path: (best CPU of solve, best CPU of the NLP function evaluations in it (IPOPT's
     callbacks, casadi's t_proc_nlp_*), result)}, rounds interleaved."""
-    best = {mode: [np.inf, np.inf, None] for mode in pair}
-    starts = {mode: (planner.solve(warm_from) if warm_from is not None else None)
-              for mode, planner in pair.items()}
+    best = {path: [np.inf, np.inf, None] for path in paths}
+    starts = {path: (planner.solve(warm_from) if warm_from is not None else None)
+              for path, planner in paths.items()}
     for _ in range(rounds):
-        for mode, planner in pair.items():
-            result, seconds = cpu(lambda: planner.solve(problem, warm_start=starts[mode]))
+        for path, planner in paths.items():
+            result, seconds = cpu(lambda: planner.solve(problem, warm_start=starts[path]))
             assert result.status.has_plan, result.message
             built = planner.built_nlp(problem)
-            solver = built.warm if starts[mode] is not None else built.cold
+            solver = built.warm if starts[path] is not None else built.cold
             ipopt = sum(v for k, v in solver.stats().items() if k.startswith("t_proc_nlp"))
-            best[mode] = [min(best[mode][0], seconds), min(best[mode][1], ipopt), result]
+            best[path] = [min(best[path][0], seconds), min(best[path][1], ipopt), result]
     return best
 
 
 def report(label, best):
-    (fast, fast_ipopt, a), (slow, slow_ipopt, b) = best[True], best[False]
+    fast, fast_ipopt, a = best["compiled"]
     print(f"  {label:28s} compiled {1e3 * fast:6.1f} ms (evaluations {1e3 * fast_ipopt:5.1f}), "
-          f"interpreted {1e3 * slow:6.1f} ms (evaluations {1e3 * slow_ipopt:5.1f}), "
-          f"ratio {slow / fast:4.1f}x (evaluations {slow_ipopt / fast_ipopt:4.1f}x); iterations "
-          f"{a.iterations} / {b.iterations}, J {a.objective:.9f}, "
-          f"difference {a.objective - b.objective:+.1e}")
+          f"{a.iterations} iterations, J {a.objective:.9f}")
+    for path, (slow, slow_ipopt, b) in best.items():
+        if path != "compiled":
+            print(f"  {'':28s} {PATHS[path][0] + ':':27s} {1e3 * slow:6.1f} ms (evaluations "
+                  f"{1e3 * slow_ipopt:5.1f}), ratio {slow / fast:4.1f}x (evaluations "
+                  f"{slow_ipopt / fast_ipopt:4.1f}x); {b.iterations} iterations, J difference "
+                  f"{a.objective - b.objective:+.1e}")
 
 
 def one_off_build(label, robot, problem, intervals, other=None):
@@ -110,11 +138,11 @@ def example_cases():
 
 
 def compare_examples():
-    """Each example planned compiled and in the VM (cold): statuses, iterations, J difference."""
+    """Each example planned compiled and interpreted (cold): statuses, iterations, J difference."""
     worst = 0.0
     for label, example in example_cases():
-        pair = planners(example.robot, example.intervals)
-        a, b = (pair[mode].solve(example.problem) for mode in (True, False))
+        pair = planners(example.robot, example.intervals, ("compiled", "interpreted"))
+        a, b = (pair[path].solve(example.problem) for path in pair)
         difference = a.objective - b.objective
         worst = max(worst, abs(difference))
         print(f"  {label:32s} {a.status.name} / {b.status.name}, iterations {a.iterations} / "
@@ -143,7 +171,7 @@ def main():
     args = parser.parse_args()
     print(machine_line())
     if args.examples:
-        print("the shipped examples, cold, compiled / interpreted:")
+        print("the shipped examples, cold, compiled / interpreted (everything in the VM):")
         compare_examples()
         return
     example = load_example(DEVIATION, ["lambda2=50"])
@@ -156,9 +184,10 @@ def main():
         robot = load_robot(ROOT / "config" / "robots" / f"{ROBOTS[n]}.yaml")
         one_off_build(f"N = {n} ({ROBOTS[n]})", robot, reach_problem(robot), 10, other.get(n))
     print("6.1 plan (lambda2 = 50, m = 10), CPU per plan, best of interleaved rounds:")
-    pair = planners(example.robot, example.intervals)
-    report("cold", compare(pair, example.problem, args.rounds))
-    report("warm (from lambda2 = 100)", compare(pair, example.problem, args.rounds, neighbour.problem))
+    paths = planners(example.robot, example.intervals)
+    report("cold", compare(paths, example.problem, args.rounds))
+    report("warm (from lambda2 = 100)", compare(paths, example.problem, args.rounds,
+                                                neighbour.problem))
     print("cold 6.1 plan against m:")
     for m in ((5, 10, 20) if args.quick else (5, 10, 20, 40, 80)):
         case = load_example(DEVIATION, ["lambda2=50", f"intervals={m}"])

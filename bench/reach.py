@@ -18,7 +18,8 @@ lambda3 = 5 in units of 0.1 m, FTL deviation with the derived y_FTL and distance
 tolerance 1 mm and 1 deg,
 reach mode, time limit 3 s). Reports per target kind: the share SUCCEEDED within 1 mm (and 1 deg),
 the tip-error distribution, solve time p50/p95/max, IPOPT iterations, how often a fallback was
-needed (a failed start, or the straight-line plan), and every status.
+needed (a failed start, the attempt with y(t_m) fixed to the first IK solution, or the
+straight-line plan), and every status.
 """
 
 import argparse
@@ -74,6 +75,7 @@ def report(kind, rows):
     within = [r.status == PlanStatus.SUCCEEDED and r.tip_position_error <= 1e-3
               and (kind == "position" or np.degrees(r.tip_tangent_error) <= 1.0) for r in results]
     straight_line = sum("no optimal plan" in r.message for r in results)
+    fixed = sum("fixed to the first IK solution" in r.message for r in results)
     later_start = sum("failed start" in r.message for r in results)
     limited = sum(r.message.count("time limit") + r.message.count("iteration limit") for r in results)
     final_limited = sum(r.status == PlanStatus.TIME_LIMIT for r in results)
@@ -91,8 +93,8 @@ def report(kind, rows):
     print(f"  solve time [s]: p50 {np.percentile(times, 50):.3f}, p95 {np.percentile(times, 95):.3f}, "
           f"max {times.max():.3f}")
     print(f"  IPOPT iterations: p50 {np.percentile(iterations, 50):.0f}, max {iterations.max()}")
-    print(f"  fallbacks: optimum from a later start {later_start}, verified straight-line plan "
-          f"{straight_line}; IPOPT attempts stopped by the iteration or time limit {limited}; "
+    print(f"  fallbacks: optimum from a later start {later_start}, optimum with y(t_m) fixed to "
+          f"the first IK solution {fixed}, verified straight-line plan {straight_line}; IPOPT attempts stopped by the iteration or time limit {limited}; "
           f"answers TIME_LIMIT {final_limited}")
     for r, t in rows:
         if not (r.status == PlanStatus.SUCCEEDED and r.tip_position_error <= 1e-3):

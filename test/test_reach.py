@@ -176,6 +176,56 @@ def test_without_any_ik_pose_the_answer_is_the_penalty_mode_plan(planner, monkey
     assert "penalty-mode plan" in result.message
 
 
+def bench_target(index: int):
+    """Target ``index`` of bench/reach.py's default sample (seed 0, after its one random start)."""
+    rng = np.random.default_rng(0)
+    sample_configurations(ROBOT, 1, rng)
+    return sample_configurations(ROBOT, 60, rng)[index]
+
+
+def test_a_pose_target_the_free_attempts_miss_gets_an_optimal_plan(planner_m10):
+    """bench/reach.py's full target 7 from the 6.1 start, m = 10: every free-terminal attempt
+    turns the tubes onto another island of configurations and ends locally infeasible (before:
+    the straight-line motion, "no optimal plan"); the attempt with y(t_m) fixed converges."""
+    problem = reach_problem(PAPER_START, bench_target(7), OrientationMode.FULL)
+    assert_reached_independently(planner_m10.solve(problem), problem)
+
+
+def test_the_fixed_terminal_attempt_ends_at_the_ik_solution_and_improves_on_the_straight_line(
+        planner, monkeypatch):
+    """Free attempts made to fail: the plan is optimal with y(t_m) exactly the first IK solution
+    (fixed by its bounds; IPOPT returns it to ~1e-10), verified, and its J below that of the
+    straight-line motion there."""
+    problem = reach_problem(PAPER_START, TARGETS[2], OrientationMode.TANGENT)
+    first = next(iter(planner.ik_search(problem, np.inf, False)))   # reach mode's first
+    monkeypatch.setattr(planner, "run", lambda *_, **__: PlanResult(
+        PlanStatus.SOLVER_ERROR, "planted failure"))
+    result = planner.solve(problem)
+    assert_reached_independently(result, problem)
+    assert "fixed to the first IK solution" in result.message and "planted failure" in result.message
+    np.testing.assert_allclose(result.controls[-1], first.controls, rtol=0, atol=1e-9)
+    built = planner.built_nlp(problem)
+    straight = planner.interpolated_plan(built, dataclasses.replace(
+        problem, reference_controls=result.reference_controls), planner.model.solve(PAPER_START),
+        first.controls)
+    assert result.objective < straight.objective - 1e-6
+
+
+def test_no_fixed_terminal_attempt_ends_where_the_margin_rows_cannot(planner):
+    """The nearest pose the IK finds for OUTSIDE[0] has margin 0.031 < delta = 0.05: an NLP
+    with y(t_m) fixed there is not tried; with delta below it, or without the guard, it is."""
+    problem = reach_problem(PAPER_START, PAPER_START, target_position=OUTSIDE[0])
+    search = planner.ik_search(problem, np.inf, False)
+    assert not list(search)
+    nearest = search.nearest
+    margin = planner.model.solve(nearest.controls, beta0=nearest.beta0).stability_margin
+    assert 0 < margin < problem.stability_margin
+    assert not reach.keeps_margin(planner, problem, nearest)
+    assert reach.keeps_margin(planner, dataclasses.replace(problem, stability_margin=margin / 2),
+                              nearest)
+    assert reach.keeps_margin(planner, dataclasses.replace(problem, stability_guard=False), nearest)
+
+
 def test_ik_angles_are_the_equivalents_nearest_a_start_with_large_rotations(planner):
     start = PAPER_START + np.r_[0, 0, 0, 4 * np.pi, -6 * np.pi, 2 * np.pi]
     problem = reach_problem(start, TARGETS[2])

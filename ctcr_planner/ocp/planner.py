@@ -340,13 +340,17 @@ class Planner:
 
     def solve_once(self, built: BuiltNlp, problem: PlanProblem, start_point, callback,
                    budget: Budget, iteration_limit: int | None = None, reserve: float = 0.0,
-                   obstacles=None) -> PlanResult:
+                   obstacles=None, terminal_controls=None) -> PlanResult:
         """One IPOPT solve from ``start_point``: a SolverState (warm start) or a primal w;
         ``iteration_limit`` stops it earlier than IPOPT's max_iter (SOLVER_ERROR); it stops
         ``reserve`` seconds before the budget's deadline; ``obstacles`` the clearance rows'
-        obstacles (avoidance.ObstacleRows) if ``built`` has them."""
+        obstacles (avoidance.ObstacleRows) if ``built`` has them; ``terminal_controls``: y(t_m)
+        fixed by its bounds (reach mode's fixed-terminal attempt, ``reach.fixed_terminal_plan``)."""
         ocp = built.ocp
         arguments = self._arguments(built, problem, obstacles)
+        if terminal_controls is not None:
+            last = ocp.variables.controls_index(self.intervals)
+            arguments["lbx"][last] = arguments["ubx"][last] = terminal_controls
         if isinstance(start_point, SolverState):
             solver = built.warm
             start = {"x0": start_point.w, "lam_x0": start_point.lam_x, "lam_g0": start_point.lam_g}

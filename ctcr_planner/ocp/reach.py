@@ -8,13 +8,15 @@ configuration that reaches the target (position targets with a derived y_FTL), t
 solutions nearest y(0). Each attempt starts IPOPT from y(t) interpolated linearly from y(0) to a
 terminal configuration (among obstacles: the first of ``avoidance.start_path``'s candidates that keeps
 the clearance), with the equilibria at the nodes (a feasible start), and is stopped after
-REACH_ITERATION_LIMIT iterations; at most MAX_REACH_ATTEMPTS attempts, then the verified
-straight-line motion to the first solution is the plan. A target no IK start reaches (searched
-within IK_TIME_SHARE of the time limit) is UNREACHABLE, planned to the nearest reachable pose.
-Without that pose (every IK start failed), or when no verified plan ends there (the IK's
-configuration for it may be below the stability margin, and the motion to it may pass one that is),
-the plan is the request in penalty mode (:func:`best_reachable`): the best verified plan towards
-the target for its weights, with the stability guard. The time limit covers the whole request.
+REACH_ITERATION_LIMIT iterations; at most MAX_REACH_ATTEMPTS attempts, then one with y(t_m) fixed
+to the first solution (:func:`fixed_terminal_plan`; where its margin allows, not among obstacles),
+then the verified straight-line motion to the first solution is the plan. A target no IK start
+reaches (searched within IK_TIME_SHARE of the time limit) is UNREACHABLE, planned to the nearest
+reachable pose. Without that pose (every IK start failed), or when no verified plan ends there (the
+IK's configuration for it may be below the stability margin, and the motion to it may pass one
+that is), the plan is the request in penalty mode (:func:`best_reachable`): the best verified plan
+towards the target for its weights, with the stability guard. The time limit covers the whole
+request.
 
 Reference: a request with the FTL deviation (13), lambda2 > 0 and no y_FTL gets the
 follow-the-leader configuration that reaches the target position, nearest y(0); without one (an
@@ -33,6 +35,7 @@ import time
 
 import numpy as np
 
+from ctcr_planner.model import KinematicsError
 from ctcr_planner.model.ftl import nearest_follow_the_leader
 
 from . import avoidance
@@ -115,13 +118,13 @@ def reach(planner, built: BuiltNlp, problem: PlanProblem, initial, state, termin
     warm start), at most MAX_REACH_ATTEMPTS solves of at most REACH_ITERATION_LIMIT
     iterations; a target no IK start reaches is UNREACHABLE, planned to the nearest reachable
     pose. See the module docstring."""
-    failures, first = [], None
+    failures, first, timed_out = [], None, False
     for start in itertools.islice(itertools.chain([state] if state is not None else [],
                                                   terminals), MAX_REACH_ATTEMPTS):
         if isinstance(start, SolverState):
             start_point = start
         else:
-            first = start.controls if first is None else first
+            first = start if first is None else first
             start_point = (avoidance.start_path(planner, built, problem, initial, start.controls)
                            if problem.obstacles else
                            planner.interpolated_start(built, problem, initial, start.controls))
@@ -134,18 +137,55 @@ def reach(planner, built: BuiltNlp, problem: PlanProblem, initial, state, termin
             return result
         failures.append(result.message)
         if result.status == PlanStatus.TIME_LIMIT:
+            timed_out = True
             break
     if first is None:
         return unreachable(planner, built, problem, initial, terminals.nearest, callback, budget)
-    fallback = planner.interpolated_plan(built, problem, initial, first)
+    if not (timed_out or problem.obstacles) and keeps_margin(planner, problem, first):
+        result = fixed_terminal_plan(planner, built, problem, initial, first.controls, callback,
+                                     budget)
+        if result.status in (PlanStatus.SUCCEEDED, PlanStatus.CANCELLED, PlanStatus.PREEMPTED):
+            result.message = (f"optimal with y(t_m) fixed to the first IK solution, after "
+                              f"{len(failures)} failed free-terminal start(s) ("
+                              + "; ".join(failures) + f"): {result.message}")
+            return result
+        failures.append(f"with y(t_m) fixed: {result.message}")
+    fallback = planner.interpolated_plan(built, problem, initial, first.controls)
     if fallback.status.has_plan:
         fallback.message = ("no optimal plan (" + "; ".join(failures) + "): the plan is the "
                             "verified straight-line motion in the joints to the first IK solution, "
                             "feasible but not optimal")
     else:
         fallback.message = ("no optimal plan (" + "; ".join(failures) + "), and the straight-line "
-                            f"motion to the first IK solution fails verification: {fallback.message}")
+                            "motion to the first IK solution fails verification: "
+                            + fallback.message)
     return fallback
+
+
+def fixed_terminal_plan(planner, built: BuiltNlp, problem: PlanProblem, initial, terminal,
+                        callback, budget: Budget) -> PlanResult:
+    """The motion to the IK solution ``terminal`` optimised with y(t_m) fixed to it (bounds), from
+    the interpolated start, within REACH_ITERATION_LIMIT iterations. A pose target's terminal
+    configurations are small islands in the joint space (as many conditions as controls): a free
+    attempt's first steps can turn the tubes by radians, onto another island that misses the
+    orientation, and IPOPT ends locally infeasible. With y(t_m) fixed, the NLP is well posed
+    (the reach rows hold there by the IK) and the plan optimal among the motions ending there."""
+    start_point = planner.interpolated_start(built, problem, initial, terminal)
+    return planner.solve_once(built, problem, start_point, callback, budget, REACH_ITERATION_LIMIT,
+                              FALLBACK_RESERVE * budget.limit, terminal_controls=terminal)
+
+
+def keeps_margin(planner, problem: PlanProblem, solution: IkSolution) -> bool:
+    """The IK solution's equilibrium has the stability margin that the NLP's margin rows demand
+    at t_m (delta, with the stability guard on a robot that can snap; else any): otherwise an NLP
+    with y(t_m) fixed there cannot end on that equilibrium."""
+    if not (problem.stability_guard and planner.can_snap):
+        return True
+    try:
+        backbone = planner.model.solve(solution.controls, beta0=solution.beta0)
+    except KinematicsError:
+        return False
+    return backbone.stability_margin >= problem.stability_margin
 
 
 def unreachable(planner, built: BuiltNlp, problem: PlanProblem, initial,
