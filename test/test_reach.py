@@ -4,6 +4,7 @@ tip (a stable plan, also where the plan to the nearest pose fails: then the pena
 IK, the derived y_FTL, the out-of-time fallback and the ``ik`` verb."""
 
 import dataclasses
+import itertools
 import json
 
 import numpy as np
@@ -209,6 +210,16 @@ def test_the_fixed_terminal_attempt_ends_at_the_ik_solution_and_improves_on_the_
         problem, reference_controls=result.reference_controls), planner.model.solve(PAPER_START),
         first.controls)
     assert result.objective < straight.objective - 1e-6
+
+
+def test_ik_twins_of_a_pose_target_are_one_solution(planner):
+    """Starts whose minimisers differ by the regularisation's pull (~1e-4) give one solution,
+    not three attempts from the same island (bench/reach.py's full target 7)."""
+    problem = reach_problem(PAPER_START, bench_target(7), OrientationMode.FULL)
+    solutions = list(planner.ik_search(problem, np.inf, False))
+    assert solutions
+    for a, b in itertools.combinations(solutions, 2):
+        assert np.max(np.abs(a.controls - b.controls)) >= 1e-3
 
 
 def test_no_fixed_terminal_attempt_ends_where_the_margin_rows_cannot(planner):

@@ -284,5 +284,8 @@ def _error(solution: IkSolution) -> float:
 
 
 def _same(a: IkSolution, b: IkSolution) -> bool:
-    """Two solutions are the same configuration (to 1e-6 in lengths [m] and angles [rad])."""
-    return bool(np.max(np.abs(a.controls - b.controls)) < 1e-6)
+    """Two solutions are the same configuration (to 1e-3 in lengths [m] and angles [rad]): the
+    regularisation pulls each start's minimiser of a pose target by ~1e-4 towards that start,
+    and reach mode's attempts from such twins fail alike (bench/reach.py: full-pose p95 1.40 ->
+    1.22 s, tangent 1.60 -> 1.20 s)."""
+    return bool(np.max(np.abs(a.controls - b.controls)) < 1e-3)
