@@ -12,8 +12,8 @@ tips' errors and the time from target to result.
 Targets are the tips (and for tangent/full targets the tip tangent / tip orientation) of random
 configurations over the whole joint space (``sample_configurations``: rotations in [-2 pi, 2 pi],
 a quarter of the length vectors with one exposed length at 95-100 % of its maximum), so every
-target is reachable. Starts: the section 6.1 start y(0) and ``--starts - 1`` random ones of the
-same sampler. Weights and units are planner_node's shipped defaults (lambda0 = 400, lambda2 = 50,
+target is reachable. Starts: the section 6.1 start y(0) (on a robot it fits: Table 1's) and the
+rest of ``--starts`` random ones of the same sampler. Weights and units are planner_node's shipped defaults (lambda0 = 400, lambda2 = 50,
 lambda3 = 5 in units of 0.1 m, FTL deviation with the derived y_FTL and distance smoothing 1e-2,
 tolerance 1 mm and 1 deg,
 reach mode, time limit 3 s). Reports per target kind: the share SUCCEEDED within 1 mm (and 1 deg),
@@ -185,7 +185,8 @@ def main():
         return run_ros(robot, args.ros, np.random.default_rng(args.seed))
     planner = Planner(robot, intervals=args.intervals)
     rng = np.random.default_rng(args.seed)
-    starts = [PAPER_START] + list(sample_configurations(robot, args.starts - 1, rng))
+    paper = [PAPER_START] if robot.n_tubes == 3 and robot.lengths_feasible(PAPER_START[:3]) else []
+    starts = paper + list(sample_configurations(robot, args.starts - len(paper), rng))
     targets = [planner.model.solve(y) for y in sample_configurations(robot, args.targets, rng)]
     print(f"robot {robot.name}, m = {args.intervals}, {len(targets)} targets x {len(starts)} starts, "
           f"seed {args.seed}, time limit {args.time_limit} s")
