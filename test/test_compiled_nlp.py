@@ -14,7 +14,7 @@ import pytest
 
 from ctcr_planner.model import KinematicsModel, load_robot
 from ctcr_planner.model.compiled import CompilationError, generated_c
-from ctcr_planner.ocp import Planner, PlannerOptions, PlanProblem, Weights
+from ctcr_planner.ocp import Planner, PlannerOptions, PlanProblem, TerminalMode, Weights
 from ctcr_planner.ocp.examples import EXAMPLES_DIR, load_example
 from ctcr_planner.ocp.clearance import ClearanceSpec
 from ctcr_planner.ocp.nlp import TranscribedOcp
@@ -178,6 +178,8 @@ def test_planner_node_with_compiled_nlp_plans_the_interpreted_plan(ros, two_plan
     assert ros.spin_until(graph.planner.solver_ready.is_set, 120.0), "solver never ready"
     built = graph.planner._planners[4]._built.values()
     assert built and all(b.ocp.evaluation.compiled for b in built)
+    # reach mode (the default) and its penalty-mode fallback: no compile inside a request
+    assert {b.key[2] for b in built} == {TerminalMode.CONSTRAINT, TerminalMode.PENALTY}
     request = request_from_problem(two_tube_problem(), 4, FRAME)
     request.request_id, request.time_limit = "compiled", 120.0
     graph.publish("plan_request", request)

@@ -16,6 +16,7 @@ to 200); the cached planners hold at most 4 and the process-wide cache keeps the
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import threading
 import time
 from dataclasses import dataclass
@@ -23,7 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from std_msgs.msg import Header
 
-from ctcr_planner.ocp import Planner, PlannerOptions, PlanProblem, PlanResult, PlanStatus
+from ctcr_planner.ocp import (Planner, PlannerOptions, PlanProblem, PlanResult, PlanStatus,
+                              TerminalMode)
 
 from .execution import NS, ns_stamp, stamp_ns, trajectory_profile
 from .markers import plan_markers
@@ -125,17 +127,22 @@ class PlanQueue:
             self._answer(job, result)
 
     def _prebuild(self) -> bool:
-        """Build the solvers of the default configuration (parameters intervals, volume_measure;
-        with streaming also streaming_intervals) so that the first request does not pay for it;
-        requests wait in the queue meanwhile. False (logged) if it failed: a request then builds
-        and reports it."""
+        """Build the solvers of the default configuration (parameters intervals, volume_measure,
+        terminal_mode; with streaming also streaming_intervals) so that the first request does
+        not pay for it; requests wait in the queue meanwhile. With compiled_nlp and reach mode
+        also the penalty-mode NLP of reach mode's last fallback (``reach.best_reachable``):
+        compiled on first use, it would stop a request for a compile of 5-90 s. False (logged) if
+        it failed: a request then builds and reports it."""
         measure = VOLUME_MEASURES[self._parameter("volume_measure")]
+        modes = [TERMINAL_MODES[self._parameter("terminal_mode")]]
+        if self._parameter("compiled_nlp") and modes[0] == TerminalMode.CONSTRAINT:
+            modes.append(TerminalMode.PENALTY)
         start = time.monotonic()
         try:
-            for intervals in sorted(self._default_intervals()):
+            for intervals, mode in itertools.product(sorted(self._default_intervals()), modes):
                 built = self._planner(intervals).built_nlp(PlanProblem(
                     np.zeros(2 * self.n_tubes), np.zeros(3), volume_measure=measure,
-                    terminal_mode=TERMINAL_MODES[self._parameter("terminal_mode")]))
+                    terminal_mode=mode))
         except Exception as exc:  # noqa: BLE001 -- a request then builds (and reports) it
             self.get_logger().error(f"building the default solver failed: {exc!r}")
             self.diagnostics.solver = "failed"
