@@ -19,6 +19,7 @@ from ctcr_planner.ocp.clearance import (SLOT_SIZE, SMOOTHING, SOFTMIN_TEMPERATUR
 from ctcr_planner.ocp.collision import backbone_clearance, motion_clearance, surface_points
 from ctcr_planner.ocp.examples import find_example, load_example
 from ctcr_planner.ocp.ik import IkSolution
+from test_reach import fail_free_attempts
 from test_scene import triangle_distances
 
 QUATERNION = [0.3, -0.2, 0.5, 0.787401]   # normalised by the primitives
@@ -130,6 +131,24 @@ def test_a_bad_scene_is_an_invalid_request(sphere_example, obstacles, reason):
     example, planner, _, _ = sphere_example
     result = planner.solve(dataclasses.replace(example.problem, obstacles=obstacles))
     assert result.status == PlanStatus.INVALID_REQUEST and reason in result.message
+
+
+@sphere_group
+def test_the_fixed_terminal_attempt_goes_around_the_sphere(sphere_example, monkeypatch):
+    """Every free-terminal attempt made to fail: the attempt with y(t_m) fixed to the first
+    (collision-free) IK solution runs through the clearance rows and their refinement too, and
+    its plan keeps the clearance by the independent check."""
+    example, planner, _, _ = sphere_example
+    fixed = fail_free_attempts(planner, monkeypatch)
+    result = planner.solve(example.problem, time_limit=60)
+    assert result.status == PlanStatus.SUCCEEDED, result.message
+    assert "fixed to the first IK solution" in result.message and len(fixed) == 1
+    np.testing.assert_allclose(result.controls[-1], fixed[0], rtol=0, atol=1e-9)
+    (sphere,) = example.problem.obstacles.obstacles
+    fine = KinematicsModel(example.robot, substeps=32)
+    lowest, tip = independent_clearance(fine, example.robot, sphere, result.controls)
+    assert lowest >= example.problem.clearance / 2
+    assert np.linalg.norm(tip - example.problem.target_position) <= 1e-3
 
 
 @sphere_group

@@ -192,6 +192,20 @@ def test_a_pose_target_the_free_attempts_miss_gets_an_optimal_plan(planner_m10):
     assert_reached_independently(planner_m10.solve(problem), problem)
 
 
+def fail_free_attempts(planner, monkeypatch) -> list:
+    """Planner.run fails every reach-mode attempt whose terminal is free ("planted failure");
+    returns the list of the fixed terminals it was given."""
+    run, fixed = planner.run, []
+
+    def failing(*args, terminal_controls=None, **kwargs):
+        if terminal_controls is None:
+            return PlanResult(PlanStatus.SOLVER_ERROR, "planted failure")
+        fixed.append(terminal_controls)
+        return run(*args, terminal_controls=terminal_controls, **kwargs)
+    monkeypatch.setattr(planner, "run", failing)
+    return fixed
+
+
 def test_the_fixed_terminal_attempt_ends_at_the_ik_solution_and_improves_on_the_straight_line(
         planner, monkeypatch):
     """Free attempts made to fail: the plan is optimal with y(t_m) exactly the first IK solution
@@ -199,8 +213,7 @@ def test_the_fixed_terminal_attempt_ends_at_the_ik_solution_and_improves_on_the_
     straight-line motion there."""
     problem = reach_problem(PAPER_START, TARGETS[2], OrientationMode.TANGENT)
     first = next(iter(planner.ik_search(problem, np.inf, False)))   # reach mode's first
-    monkeypatch.setattr(planner, "run", lambda *_, **__: PlanResult(
-        PlanStatus.SOLVER_ERROR, "planted failure"))
+    fail_free_attempts(planner, monkeypatch)
     result = planner.solve(problem)
     assert_reached_independently(result, problem)
     assert "fixed to the first IK solution" in result.message and "planted failure" in result.message

@@ -123,8 +123,10 @@ def refined(planner, problem, rows: ObstacleRows, result: PlanResult) -> Obstacl
     return _rows(scene, ranked, extra)
 
 
-def run(planner, problem, start_point, callback, budget, iteration_limit, reserve) -> PlanResult:
-    """The solves of one start among obstacles (module docstring, steps 1-4)."""
+def run(planner, problem, start_point, callback, budget, iteration_limit, reserve,
+        terminal_controls=None) -> PlanResult:
+    """The solves of one start among obstacles (module docstring, steps 1-4); ``terminal_controls``:
+    y(t_m) fixed in each (``Planner.solve_once``)."""
     tic = time.perf_counter()
     rows = select(planner, problem, start_point)
     for attempt in range(CLEARANCE_RETRIES + 1):
@@ -133,7 +135,7 @@ def run(planner, problem, start_point, callback, budget, iteration_limit, reserv
         if isinstance(start_point, SolverState) and start_point.key != built.key:
             start_point = start_point.w   # another NLP's point: a primal start
         result = planner.solve_once(built, problem, start_point, callback, budget, iteration_limit,
-                                    reserve, rows)
+                                    reserve, rows, terminal_controls)
         if (result.status != PlanStatus.COLLISION or not result.collisions
                 or attempt == CLEARANCE_RETRIES or budget.remaining() <= reserve):
             break

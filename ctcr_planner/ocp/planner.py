@@ -331,12 +331,15 @@ class Planner:
                                       None, problem, 0.0)
 
     def run(self, built: BuiltNlp, problem: PlanProblem, start_point, callback, budget: Budget,
-            iteration_limit: int | None = None, reserve: float = 0.0) -> PlanResult:
-        """The solve of one start: :meth:`solve_once`, or among obstacles ``avoidance.run``."""
+            iteration_limit: int | None = None, reserve: float = 0.0,
+            terminal_controls=None) -> PlanResult:
+        """The solve of one start: :meth:`solve_once`, or among obstacles ``avoidance.run``
+        (``terminal_controls``: y(t_m) fixed, as in :meth:`solve_once`)."""
         if problem.obstacles:
             return avoidance.run(self, problem, start_point, callback, budget, iteration_limit,
-                                 reserve)
-        return self.solve_once(built, problem, start_point, callback, budget, iteration_limit, reserve)
+                                 reserve, terminal_controls)
+        return self.solve_once(built, problem, start_point, callback, budget, iteration_limit,
+                               reserve, terminal_controls=terminal_controls)
 
     def solve_once(self, built: BuiltNlp, problem: PlanProblem, start_point, callback,
                    budget: Budget, iteration_limit: int | None = None, reserve: float = 0.0,

@@ -9,8 +9,8 @@ solutions nearest y(0). Each attempt starts IPOPT from y(t) interpolated linearl
 terminal configuration (among obstacles: the first of ``avoidance.start_path``'s candidates that keeps
 the clearance), with the equilibria at the nodes (a feasible start), and is stopped after
 REACH_ITERATION_LIMIT iterations; at most MAX_REACH_ATTEMPTS attempts, then one with y(t_m) fixed
-to the first solution (:func:`fixed_terminal_plan`; where its margin allows, not among obstacles),
-then the verified straight-line motion to the first solution is the plan. A target no IK start
+to the first solution (:func:`fixed_terminal_plan`, where its margin allows), then the verified
+straight-line motion to the first solution is the plan. A target no IK start
 reaches (searched within IK_TIME_SHARE of the time limit) is UNREACHABLE, planned to the nearest
 reachable pose. Without that pose (every IK start failed), or when no verified plan ends there (the
 IK's configuration for it may be below the stability margin, and the motion to it may pass one
@@ -125,11 +125,8 @@ def reach(planner, built: BuiltNlp, problem: PlanProblem, initial, state, termin
             start_point = start
         else:
             first = start if first is None else first
-            start_point = (avoidance.start_path(planner, built, problem, initial, start.controls)
-                           if problem.obstacles else
-                           planner.interpolated_start(built, problem, initial, start.controls))
-        limit = avoidance.ITERATION_LIMIT if problem.obstacles else REACH_ITERATION_LIMIT
-        result = planner.run(built, problem, start_point, callback, budget, limit,
+            start_point = attempt_start(planner, built, problem, initial, start.controls)
+        result = planner.run(built, problem, start_point, callback, budget, attempt_limit(problem),
                              FALLBACK_RESERVE * budget.limit)
         if result.status in (PlanStatus.SUCCEEDED, PlanStatus.CANCELLED, PlanStatus.PREEMPTED):
             if failures:
@@ -141,7 +138,7 @@ def reach(planner, built: BuiltNlp, problem: PlanProblem, initial, state, termin
             break
     if first is None:
         return unreachable(planner, built, problem, initial, terminals.nearest, callback, budget)
-    if not (timed_out or problem.obstacles) and keeps_margin(planner, problem, first):
+    if not timed_out and keeps_margin(planner, problem, first):
         result = fixed_terminal_plan(planner, built, problem, initial, first.controls, callback,
                                      budget)
         if result.status in (PlanStatus.SUCCEEDED, PlanStatus.CANCELLED, PlanStatus.PREEMPTED):
@@ -162,17 +159,30 @@ def reach(planner, built: BuiltNlp, problem: PlanProblem, initial, state, termin
     return fallback
 
 
+def attempt_start(planner, built: BuiltNlp, problem: PlanProblem, initial, y_end) -> np.ndarray:
+    """The primal start of an attempt towards the terminal controls ``y_end``: the interpolated
+    motion, among obstacles the first of ``avoidance.start_path``'s candidates that keeps clear."""
+    if problem.obstacles:
+        return avoidance.start_path(planner, built, problem, initial, y_end)
+    return planner.interpolated_start(built, problem, initial, y_end)
+
+
+def attempt_limit(problem: PlanProblem) -> int:
+    """The iteration limit of one reach-mode attempt (among obstacles going around takes more)."""
+    return avoidance.ITERATION_LIMIT if problem.obstacles else REACH_ITERATION_LIMIT
+
+
 def fixed_terminal_plan(planner, built: BuiltNlp, problem: PlanProblem, initial, terminal,
                         callback, budget: Budget) -> PlanResult:
     """The motion to the IK solution ``terminal`` optimised with y(t_m) fixed to it (bounds), from
-    the interpolated start, within REACH_ITERATION_LIMIT iterations. A pose target's terminal
+    :func:`attempt_start` within :func:`attempt_limit` iterations. A pose target's terminal
     configurations are small islands in the joint space (as many conditions as controls): a free
     attempt's first steps can turn the tubes by radians, onto another island that misses the
     orientation, and IPOPT ends locally infeasible. With y(t_m) fixed, the NLP is well posed
     (the reach rows hold there by the IK) and the plan optimal among the motions ending there."""
-    start_point = planner.interpolated_start(built, problem, initial, terminal)
-    return planner.solve_once(built, problem, start_point, callback, budget, REACH_ITERATION_LIMIT,
-                              FALLBACK_RESERVE * budget.limit, terminal_controls=terminal)
+    start_point = attempt_start(planner, built, problem, initial, terminal)
+    return planner.run(built, problem, start_point, callback, budget, attempt_limit(problem),
+                       FALLBACK_RESERVE * budget.limit, terminal_controls=terminal)
 
 
 def keeps_margin(planner, problem: PlanProblem, solution: IkSolution) -> bool:
