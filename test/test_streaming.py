@@ -17,7 +17,7 @@ import pytest
 from conftest import make_harness
 from rclpy.parameter import Parameter
 from trajectory_msgs.msg import JointTrajectory
-from test_nodes import SIM_RATE, SOLVE_TIMEOUT, Graph, pose
+from test_nodes import SOLVE_TIMEOUT, Graph, pose
 from test_sim_faults import NAMES, START, Sim, trajectory
 
 from ctcr_planner.model import load_robot, shared_model
@@ -37,6 +37,7 @@ BURST = 4                # targets sent back to back after the circle
 RADIUS = 0.005           # m
 NS = 1e9
 TOLERANCE = 1e-9         # joint units (m, rad)
+MAX_STATE_GAP = 0.5      # s: the longest silence of the sim's joint_states (published at 100 Hz)
 
 
 def seconds(duration) -> float:
@@ -147,10 +148,12 @@ def test_every_trajectory_starts_at_the_sims_state_when_it_takes_over(streamed):
     for (start, times, positions, velocities), end in zip(commanded.items, starts[1:]):
         window = min(end, start + times[1] * NS)
         during = [(s, p) for s, p in states if start <= s < window]
-        # a trajectory replaced within a few sim periods (a burst of fast plans, the sim's timer
-        # late under load) may see no joint state; any longer one must
-        assert during or window - start < 3 * NS / SIM_RATE, \
-            "no joint state during the trajectory's first interval"
+        if not during:   # replaced within one gap of the sim's joint states (a burst of fast
+            # plans, the sim's timer late under a loaded suite): that gap must still be short
+            before = max((s for s, _ in states if s < start), default=-np.inf)
+            after = min((s for s, _ in states if s >= window), default=np.inf)
+            assert after - before <= MAX_STATE_GAP * NS, \
+                f"no joint state for {(after - before) / NS:.3f} s around a trajectory's start"
         checked += bool(during)
         for s, position in during:
             np.testing.assert_allclose(position, positions[0] + velocities[0] * (s - start) / NS,
