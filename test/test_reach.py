@@ -99,11 +99,11 @@ def test_an_unreachable_target_gets_a_plan_to_the_nearest_reachable_tip(planner)
     assert distance <= sampled + 1e-6
 
 
-# Outside the workspace (tube 1 is 0.33 m long): seeded random directions at 0.35-0.6 m from the
-# base, and first one of bench/reach.py's (seed 0) whose nearest pose (found by the IK from the 6.1
-# start, m = 10) has margin 0.031 < delta: reach mode's attempt stops at its iteration limit and
-# the straight-line motion there is unstable (before: the answer was UNSTABLE; chaotic: the target
-# rounded to 8 digits is planned to the nearest pose directly).
+# Outside the workspace (tube 1 is 0.33 m long): first, one of bench/reach.py's outside targets
+# (seed 0) whose nearest pose (found by the IK from the 6.1 start) has margin 0.031 < delta: at
+# m = 10 reach mode's attempt there stops at its iteration limit and the straight-line motion is
+# unstable (before: the answer was UNSTABLE; chaotic: the target rounded to 8 digits is planned to
+# the nearest pose directly); then seeded random directions at 0.35-0.6 m from the base.
 def outside_targets(count: int, rng) -> list:
     """Random directions of the upper half space (z > 0, as bench/reach.py --outside)."""
     directions = rng.standard_normal((count, 3))
