@@ -35,7 +35,7 @@ sys.path[:0] = [str(ROOT), str(ROOT / "bench"), str(ROOT / "test")]
 from machine import machine_line  # noqa: E402
 
 from ctcr_planner.model import load_robot  # noqa: E402
-from ctcr_planner.model.robot import sample_configurations  # noqa: E402
+from ctcr_planner.model.robot import sample_configurations, sample_points_beyond  # noqa: E402
 from ctcr_planner.ocp.problem import NAVIGATION_DISTANCE_SMOOTHING  # noqa: E402
 from ctcr_planner.ocp import (OrientationMode, Planner, PlanProblem, PlanStatus,  # noqa: E402
                               TerminalMode, Weights)
@@ -104,10 +104,7 @@ def report(kind, rows):
 def run_outside(planner, starts, count, rng, time_limit):
     """Targets outside the workspace (random directions, 0.35-1 m from the base; tube 1 is
     0.33 m long): each must be UNREACHABLE, with a plan to the nearest reachable tip."""
-    directions = rng.standard_normal((count, 3))
-    directions[:, 2] = np.abs(directions[:, 2])
-    targets = (directions / np.linalg.norm(directions, axis=1, keepdims=True)
-               * rng.uniform(0.35, 1.0, (count, 1)))
+    targets = sample_points_beyond(count, rng, 0.35, 1.0)
     rows = []
     for start in starts:
         for target in targets:

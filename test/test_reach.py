@@ -12,7 +12,7 @@ import pytest
 
 from ctcr_planner.model import FollowTheLeaderCurve, load_robot, shared_model
 from ctcr_planner.model.ftl import check_follow_the_leader
-from ctcr_planner.model.robot import sample_configurations
+from ctcr_planner.model.robot import sample_configurations, sample_points_beyond
 from ctcr_planner.ocp import (OrientationMode, Planner, PlanProblem, PlanResult, PlanStatus,
                               TerminalMode, Weights)
 from ctcr_planner.ocp import reach
@@ -104,16 +104,8 @@ def test_an_unreachable_target_gets_a_plan_to_the_nearest_reachable_tip(planner)
 # m = 10 reach mode's attempt there stops at its iteration limit and the straight-line motion is
 # unstable (before: the answer was UNSTABLE; chaotic: the target rounded to 8 digits is planned to
 # the nearest pose directly); then seeded random directions at 0.35-0.6 m from the base.
-def outside_targets(count: int, rng) -> list:
-    """Random directions of the upper half space (z > 0, as bench/reach.py --outside)."""
-    directions = rng.standard_normal((count, 3))
-    directions[:, 2] = np.abs(directions[:, 2])
-    distances = rng.uniform(0.35, 0.6, count)
-    return list(directions / np.linalg.norm(directions, axis=1, keepdims=True) * distances[:, None])
-
-
 OUTSIDE = ([np.array([0.028693098641348738, -0.07714140001549652, 0.36193173997732386])]
-           + outside_targets(4, np.random.default_rng(7)))
+           + list(sample_points_beyond(4, np.random.default_rng(7), 0.35, 0.6)))
 
 
 @pytest.fixture(scope="module")

@@ -120,6 +120,17 @@ def sample_configurations(robot: Robot, count: int, rng: np.random.Generator,
     return np.array(samples)
 
 
+def sample_points_beyond(count: int, rng: np.random.Generator, nearest: float,
+                         farthest: float) -> np.ndarray:
+    """``count`` random points (count x 3) in directions of the upper half space (z >= 0) at
+    ``nearest``-``farthest`` m from the base: targets outside the workspace of a robot whose
+    tube 1 is shorter than ``nearest`` (bench/reach.py --outside and its tests)."""
+    directions = rng.standard_normal((count, 3))
+    directions[:, 2] = np.abs(directions[:, 2])
+    distances = rng.uniform(nearest, farthest, (count, 1))
+    return directions / np.linalg.norm(directions, axis=1, keepdims=True) * distances
+
+
 def load_robot(path: str | Path) -> Robot:
     """Read a robot YAML file (SI units, see module docstring)."""
     data = yaml.safe_load(Path(path).read_text())

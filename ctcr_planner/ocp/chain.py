@@ -139,16 +139,20 @@ def _straight_line_size(count: int, stage_terms: list) -> int:
     return _STRAIGHT_LINE_SIZES[key]
 
 
+def _local_rows(pieces: list, curved: np.ndarray):
+    """(piece, the rows of ``curved`` that fall in it, local) for the stacked stage inputs."""
+    offset = 0
+    for q in pieces:
+        yield q, curved[(curved >= offset) & (curved < offset + q.size)] - offset
+        offset += q.size
+
+
 def _touched_sensitivities(pieces: list, curved: np.ndarray) -> list:
     """The sensitivities of the stage input ``pieces``, but a structural zero for a piece none of
     whose rows is ``curved`` (as :func:`_curved_sensitivities`, for a straight-line product: it
     needs no row selection)."""
-    sensitivities, offset = [], 0
-    for q in pieces:
-        touched = np.any((curved >= offset) & (curved < offset + q.size))
-        sensitivities.append(q.sensitivity if touched else ca.MX(*q.sensitivity.shape))
-        offset += q.size
-    return sensitivities
+    return [q.sensitivity if local.size else ca.MX(*q.sensitivity.shape)
+            for q, local in _local_rows(pieces, curved)]
 
 
 def _curved_sensitivities(pieces: list, curved: np.ndarray) -> list:
@@ -156,15 +160,8 @@ def _curved_sensitivities(pieces: list, curved: np.ndarray) -> list:
     the stage Hessian's structural nonzeros), piece by piece: an input the stage is linear in
     (e.g. the leaf's det G, which only the stability rows take, as they are) needs no
     sensitivity in the Hessian, so none is computed for it."""
-    sensitivities, offset = [], 0
-    for q in pieces:
-        local = curved[(curved >= offset) & (curved < offset + q.size)] - offset
-        if local.size == q.size:
-            sensitivities.append(q.sensitivity)
-        elif local.size:
-            sensitivities.append(q.sensitivity[[int(r) for r in local], :])
-        offset += q.size
-    return sensitivities
+    return [q.sensitivity if local.size == q.size else q.sensitivity[[int(r) for r in local], :]
+            for q, local in _local_rows(pieces, curved) if local.size]
 
 
 def _differentiated(function: ca.Function, n_differentiable: int) -> tuple:

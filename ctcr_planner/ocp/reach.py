@@ -148,14 +148,11 @@ def reach(planner, built: BuiltNlp, problem: PlanProblem, initial, state, termin
             return result
         failures.append(f"with y(t_m) fixed: {result.message}")
     fallback = planner.interpolated_plan(built, problem, initial, first.controls)
-    if fallback.status.has_plan:
-        fallback.message = ("no optimal plan (" + "; ".join(failures) + "): the plan is the "
-                            "verified straight-line motion in the joints to the first IK solution, "
-                            "feasible but not optimal")
-    else:
-        fallback.message = ("no optimal plan (" + "; ".join(failures) + "), and the straight-line "
-                            "motion to the first IK solution fails verification: "
-                            + fallback.message)
+    why = "no optimal plan (" + "; ".join(failures) + ")"
+    fallback.message = (f"{why}: the plan is the verified straight-line motion in the joints to "
+                        "the first IK solution, feasible but not optimal" if fallback.status.has_plan
+                        else f"{why}, and the straight-line motion to the first IK solution fails "
+                        f"verification: {fallback.message}")
     return fallback
 
 
